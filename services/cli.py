@@ -1,0 +1,54 @@
+"""The `uavugv` command. Each subcommand lives in its own module and is imported only when run, so that
+`uavugv topic list` does not pay for torch, and one area's missing extra never breaks another's command.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# Longest matching prefix wins; the target is "module:function" taking the remaining argv.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("services.launcher.main:main", "start a profile: router + services as processes"),
+    "demo": ("services.launcher.demo:main", "the main job: the whole system, live status, summary"),
+    "run": ("services.cli:run_service", "run one service in the foreground: uavugv run NAME [flags]"),
+    "router": ("services.router.main:main", "a Zenoh router"),
+    "topic": ("services.tools.topic:main", "list / echo / hz topics"),
+    "bench transport": ("services.tools.bench_transport:main", "frame latency and throughput over Zenoh"),
+}
+
+SERVICES = ("camera", "detector", "heading", "collision", "landing", "controller", "gateway", "sim", "router")
+
+
+def run_service(argv: list[str]) -> int:
+    if not argv or argv[0] not in SERVICES:
+        print(f"usage: uavugv run NAME [flags]   (NAME: {', '.join(SERVICES)})", file=sys.stderr)
+        return 2
+    mod = importlib.import_module(f"services.{argv[0]}.main")
+    return int(mod.main(argv[1:]) or 0)
+
+
+def _usage() -> str:
+    lines = ["usage: uavugv COMMAND [args]", "", "commands:"]
+    lines += [f"  {name:<22} {desc}" for name, (_, desc) in sorted(COMMANDS.items())]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    for n in (3, 2, 1):
+        name = " ".join(argv[:n])
+        if len(argv) >= n and name in COMMANDS:
+            target = COMMANDS[name][0]
+            mod_name, func = target.split(":")
+            fn = getattr(importlib.import_module(mod_name), func)
+            return int(fn(argv[n:]) or 0)
+    print(f"uavugv: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
