@@ -15,6 +15,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("services.router.main:main", "a Zenoh router"),
     "topic": ("services.tools.topic:main", "list / echo / hz topics"),
     "bench transport": ("services.tools.bench_transport:main", "frame latency and throughput over Zenoh"),
+    "train collision": ("services.collision.train:main", "train DroNet on a collision dataset"),
+    "eval collision": ("services.collision.evaluate:eval_main", "collision accuracy/precision/recall/f1/auc"),
+    "bench collision": ("services.collision.evaluate:bench_main", "collision inference ms per frame on CPU"),
+    "train landing": ("services.landing.train:main", "train the learned landing-pad model"),
+    "eval landing": ("services.landing.evaluate:eval_main", "landing precision/recall/offset error"),
 }
 
 SERVICES = ("camera", "detector", "heading", "collision", "landing", "controller", "gateway", "sim", "router")
