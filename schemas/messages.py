@@ -30,18 +30,19 @@ Finite = Annotated[float, Meta(ge=-1e12, le=1e12)]
 
 
 class Struct(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):
-    """Base of every wire type: immutable and keyword-only. Unknown fields are ignored so that a newer
-    publisher (with additive fields) still talks to an older subscriber."""
+    """Base of every wire type. Unknown fields are ignored so that a newer publisher (with additive fields) still
+    talks to an older subscriber. Each wire type repeats `frozen=True, kw_only=True`: msgspec applies `kw_only`
+    only to the fields a class itself defines, and mypy only sees `frozen` where it is written."""
 
 
-class Header(Struct, tag="header"):
+class Header(Struct, frozen=True, kw_only=True, tag="header"):
     stamp_ns: Stamp
     seq: Seq
     source: Name
     valid: bool = True
 
 
-class Intrinsics(Struct, tag="intrinsics"):
+class Intrinsics(Struct, frozen=True, kw_only=True, tag="intrinsics"):
     """Pinhole camera model in pixels, plus the mount pitch (positive = looking down)."""
 
     fx: Annotated[float, Meta(gt=0.0, le=1e5)]
@@ -52,7 +53,7 @@ class Intrinsics(Struct, tag="intrinsics"):
     height_m: Metres = 0.0
 
 
-class Frame(Struct, tag="frame"):
+class Frame(Struct, frozen=True, kw_only=True, tag="frame"):
     header: Header
     camera: Literal["c1", "c2"]
     width: Dim
@@ -62,14 +63,14 @@ class Frame(Struct, tag="frame"):
     intrinsics: Intrinsics | None = None
 
 
-class Box(Struct, tag="box"):
+class Box(Struct, frozen=True, kw_only=True, tag="box"):
     bbox_xyxy_px: tuple[Pixels, Pixels, Pixels, Pixels]
     confidence: Prob
     class_id: Annotated[int, Meta(ge=0, le=1000)] = 0
     track_id: TrackId = -1
 
 
-class Detections(Struct, tag="detections"):
+class Detections(Struct, frozen=True, kw_only=True, tag="detections"):
     header: Header
     frame_seq: Seq
     width: Dim
@@ -78,7 +79,7 @@ class Detections(Struct, tag="detections"):
     latency_ms: Annotated[float, Meta(ge=0.0, le=1e6)] = 0.0
 
 
-class HeadingTarget(Struct, tag="heading_target"):
+class HeadingTarget(Struct, frozen=True, kw_only=True, tag="heading_target"):
     track_id: TrackId
     heading_deg: Degrees  # REP-103: positive = the UGV is to the left, turn left
     uncertainty_deg: Annotated[float, Meta(ge=0.0, le=360.0)] = 0.0
@@ -86,20 +87,20 @@ class HeadingTarget(Struct, tag="heading_target"):
     area: Prob = 0.0  # box area over image area: a proxy for closeness
 
 
-class HeadingEstimate(Struct, tag="heading"):
+class HeadingEstimate(Struct, frozen=True, kw_only=True, tag="heading"):
     header: Header
     frame_seq: Seq
     targets: Annotated[list[HeadingTarget], Meta(max_length=256)] = []
 
 
-class CollisionRisk(Struct, tag="collision"):
+class CollisionRisk(Struct, frozen=True, kw_only=True, tag="collision"):
     header: Header
     frame_seq: Seq
     probability: Prob
     steering: Unit  # REP-103 sign: positive steers left
 
 
-class LandingStatus(Struct, tag="landing"):
+class LandingStatus(Struct, frozen=True, kw_only=True, tag="landing"):
     header: Header
     frame_seq: Seq
     pad_visible: bool
@@ -109,7 +110,7 @@ class LandingStatus(Struct, tag="landing"):
     size: Prob = 0.0  # apparent pad width over image width
 
 
-class VelocityCommand(Struct, tag="cmd_vel"):
+class VelocityCommand(Struct, frozen=True, kw_only=True, tag="cmd_vel"):
     """REP-103 body frame: x forward, y left, z up, yaw positive counter-clockwise."""
 
     header: Header
@@ -122,26 +123,26 @@ class VelocityCommand(Struct, tag="cmd_vel"):
     reason: Text = ""
 
 
-class BodyPose(Struct, tag="body_pose"):
+class BodyPose(Struct, frozen=True, kw_only=True, tag="body_pose"):
     body: Name
     position_m: tuple[Metres, Metres, Metres]
     orientation_xyzw: tuple[Unit, Unit, Unit, Unit]
 
 
-class MocapPose(Struct, tag="mocap"):
+class MocapPose(Struct, frozen=True, kw_only=True, tag="mocap"):
     """One mocap sample: the 6-DoF pose of every tracked body, in the lab frame (z up)."""
 
     header: Header
     bodies: Annotated[list[BodyPose], Meta(max_length=256)] = []
 
 
-class InputStatus(Struct, tag="input_status"):
+class InputStatus(Struct, frozen=True, kw_only=True, tag="input_status"):
     age_s: Annotated[float, Meta(ge=-1.0, le=1e9, description="-1 when never received")]
     rate_hz: Annotated[float, Meta(ge=0.0, le=1e6)]
     fresh: bool
 
 
-class ServiceStatus(Struct, tag="status"):
+class ServiceStatus(Struct, frozen=True, kw_only=True, tag="status"):
     header: Header
     service: Name
     state: Literal["starting", "running", "degraded", "stopping"]

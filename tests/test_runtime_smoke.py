@@ -26,8 +26,9 @@ def test_frame_crosses_router(router: str) -> None:
         t.start()
 
         def send_and_check() -> bool:
-            pub.put(Frame(header=pub.header(), camera="c1", width=640, height=640, encoding="mono8",
-                          data=bytes(640 * 640)))
+            pub.put(
+                Frame(header=pub.header(), camera="c1", width=640, height=640, encoding="mono8", data=bytes(640 * 640))
+            )
             return bool(got)
 
         wait_until(send_and_check, 10, "a frame to arrive")

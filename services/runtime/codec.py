@@ -7,7 +7,7 @@ has no size limit, so the size cap is checked first and every failure is turned 
 from __future__ import annotations
 
 import logging
-from typing import Generic, TypeVar
+from typing import Generic, TypeVar, cast
 
 import msgspec
 
@@ -48,11 +48,14 @@ class Codec(Generic[T]):
             self.oversized += 1
             log.warning(
                 "dropped %d-byte payload on %s: over the %d-byte cap",
-                len(payload), key or self.topic.name, self.topic.max_bytes,
+                len(payload),
+                key or self.topic.name,
+                self.topic.max_bytes,
             )
             return None
         try:
-            return self._decoder.decode(payload)  # type: ignore[no-any-return]
+            # The decoder was built for topic.type, which is T for a Codec[T].
+            return cast(T, self._decoder.decode(payload))
         except _DECODE_FAILURES as exc:
             self.invalid += 1
             log.warning("dropped undecodable payload on %s: %s", key or self.topic.name, exc)

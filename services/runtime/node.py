@@ -8,6 +8,7 @@ exception path. Frames use newest-only inboxes: a service that falls behind skip
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import threading
 import time
@@ -67,8 +68,12 @@ class Publisher(Generic[T]):
         self.sent = 0
 
     def header(self, valid: bool = True, stamp_ns: int | None = None) -> Header:
-        h = Header(stamp_ns=stamp_ns if stamp_ns is not None else time.time_ns(), seq=self.seq,
-                   source=self._source, valid=valid)
+        h = Header(
+            stamp_ns=stamp_ns if stamp_ns is not None else time.time_ns(),
+            seq=self.seq,
+            source=self._source,
+            valid=valid,
+        )
         self.seq += 1
         return h
 
@@ -134,8 +139,9 @@ class Node:
         self._pubs.append(pub)
         return pub
 
-    def subscribe(self, name: str, vehicle: str | None = None, max_age_s: float | None = None,
-                  newest_only: bool | None = None) -> Inbox[Any]:
+    def subscribe(
+        self, name: str, vehicle: str | None = None, max_age_s: float | None = None, newest_only: bool | None = None
+    ) -> Inbox[Any]:
         """Subscribe to a registry topic; `vehicle="*"` takes every vehicle's (a ground detector)."""
         t = topic(name)
         newest = t.newest_only if newest_only is None else newest_only
@@ -147,8 +153,9 @@ class Node:
         return inbox
 
     # --- loop
-    def spin(self, step: Callable[[float], None], period_s: float | None = None,
-             duration_s: float | None = None) -> None:
+    def spin(
+        self, step: Callable[[float], None], period_s: float | None = None, duration_s: float | None = None
+    ) -> None:
         """Call `step(now)` whenever an input arrives, and at least every `period_s` when given."""
         next_status = time.monotonic()
         deadline = None if duration_s is None else time.monotonic() + duration_s
@@ -191,13 +198,16 @@ class Node:
         now = time.monotonic()
         if state is None:
             state = "running" if self.freshness.all_fresh(now) else "degraded"
-        self._status.put(ServiceStatus(
-            header=self._status.header(),
-            service=self.service,
-            state=state,  # type: ignore[arg-type]
-            uptime_s=now - self._start,
-            inputs=self.freshness.report(now),
-            counters=self.counters(),
-            metrics={k: float(v) for k, v in self.metrics.items()},
-            detail=self.detail[:512],
-        ))
+        self._status.put(
+            ServiceStatus(
+                header=self._status.header(),
+                service=self.service,
+                state=state,  # type: ignore[arg-type]
+                uptime_s=now - self._start,
+                inputs=self.freshness.report(now),
+                counters=self.counters(),
+                # encode() does not validate: a NaN metric would make every subscriber drop the whole status.
+                metrics={k: max(-1e12, min(1e12, float(v))) for k, v in self.metrics.items() if math.isfinite(v)},
+                detail=self.detail[:512],
+            )
+        )

@@ -14,6 +14,7 @@ import logging
 import os
 import re
 import tomllib
+import types
 import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
@@ -62,28 +63,32 @@ def _base_type(tp: Any) -> Any:
     if typing.get_origin(tp) is Annotated:
         tp = typing.get_args(tp)[0]
     args = [a for a in typing.get_args(tp) if a is not type(None)]
-    if typing.get_origin(tp) in (typing.Union, getattr(__import__("types"), "UnionType")) and len(args) == 1:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
         return _base_type(args[0])
     return tp
 
 
 def add_settings_args(parser: argparse.ArgumentParser, cls: type[NodeSettings]) -> None:
-    parser.add_argument("--config", default=None, metavar="FILE",
-                        help="settings file (TOML or JSON); env UAVUGV_CONFIG")
+    parser.add_argument(
+        "--config", default=None, metavar="FILE", help="settings file (TOML or JSON); env UAVUGV_CONFIG"
+    )
     hints = typing.get_type_hints(cls, include_extras=True)
     for f in msgspec.structs.fields(cls):
         tp = _base_type(hints[f.name])
         default = f.default if f.default is not msgspec.NODEFAULT else "(list)"
         help_text = f"default: {default!r}"
         if tp is bool:
-            parser.add_argument(_flag(f.name), dest=f.name, default=None,
-                                action=argparse.BooleanOptionalAction, help=help_text)
+            parser.add_argument(
+                _flag(f.name), dest=f.name, default=None, action=argparse.BooleanOptionalAction, help=help_text
+            )
         elif typing.get_origin(tp) is list:
-            parser.add_argument(_flag(f.name), dest=f.name, default=None, action="append",
-                                help=help_text + " (repeatable)")
+            parser.add_argument(
+                _flag(f.name), dest=f.name, default=None, action="append", help=help_text + " (repeatable)"
+            )
         elif typing.get_origin(tp) is Literal:
-            parser.add_argument(_flag(f.name), dest=f.name, default=None,
-                                choices=[str(a) for a in typing.get_args(tp)], help=help_text)
+            parser.add_argument(
+                _flag(f.name), dest=f.name, default=None, choices=[str(a) for a in typing.get_args(tp)], help=help_text
+            )
         else:
             parser.add_argument(_flag(f.name), dest=f.name, default=None, help=help_text)
 
@@ -127,8 +132,13 @@ def _explain(exc: msgspec.ValidationError) -> str:
     return text
 
 
-def build_settings(cls: type[S], service: str, cli: dict[str, Any], config_file: str | None = None,
-                   environ: typing.Mapping[str, str] | None = None) -> S:
+def build_settings(
+    cls: type[S],
+    service: str,
+    cli: dict[str, Any],
+    config_file: str | None = None,
+    environ: typing.Mapping[str, str] | None = None,
+) -> S:
     environ = os.environ if environ is None else environ
     merged: dict[str, Any] = {}
     path = config_file or environ.get("UAVUGV_CONFIG")
@@ -143,8 +153,7 @@ def build_settings(cls: type[S], service: str, cli: dict[str, Any], config_file:
         raise SettingsError(_explain(exc)) from None
 
 
-def load_settings(cls: type[S], service: str, argv: list[str] | None = None,
-                  description: str | None = None) -> S:
+def load_settings(cls: type[S], service: str, argv: list[str] | None = None, description: str | None = None) -> S:
     """Parse argv into settings; exits with status 2 and a message naming the setting on a bad value."""
     parser = argparse.ArgumentParser(prog=f"uavugv run {service}", description=description)
     add_settings_args(parser, cls)
@@ -154,7 +163,6 @@ def load_settings(cls: type[S], service: str, argv: list[str] | None = None,
         settings = build_settings(cls, service, args, config_file)
     except SettingsError as exc:
         parser.error(str(exc))
-    logging.basicConfig(level=settings.log_level.upper(),
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     log.info("%s settings: %s", service, msgspec.json.encode(settings).decode())
     return settings

@@ -30,15 +30,23 @@ class ZenohOptions:
 
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=["client", "peer", "router"], default=None,
-                   help="zenoh session mode (default: client)")
-    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER})")
-    g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help="endpoint to listen on, repeatable")
+    g.add_argument(
+        "--mode", choices=["client", "peer", "router"], default=None, help="zenoh session mode (default: client)"
+    )
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER})",
+    )
+    g.add_argument(
+        "--listen", action="append", default=None, metavar="ENDPOINT", help="endpoint to listen on, repeatable"
+    )
     g.add_argument("--zenoh-config", default=None, metavar="FILE", help="a zenoh JSON5 config file")
-    g.add_argument("--multicast", action=argparse.BooleanOptionalAction, default=None,
-                   help="multicast scouting (default: off)")
+    g.add_argument(
+        "--multicast", action=argparse.BooleanOptionalAction, default=None, help="multicast scouting (default: off)"
+    )
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
