@@ -1,0 +1,1 @@
+"""Starts and supervises a deployment profile: a Zenoh router and the profile's services as processes."""
