@@ -1,0 +1,280 @@
+"""The controller's state machine, free of transport: handed typed inputs and a clock, returns a command.
+
+search → align → approach → (avoid ↔ approach) → land → landed, with abort and a failsafe hover.
+Freshness is judged on the controller's own clock at receipt (`now` of the update that delivered a message), not
+on publisher stamps, so clock skew between machines cannot make stale data look fresh. An invalid message never
+replaces the last good one: it only lets that one age until the failsafe trips.
+Each command carries the sequence of the frame whose input decided it — C1 (heading, collision) in flight,
+C2 (landing) while landing — so latency can be traced end to end.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from schemas.messages import CollisionRisk, HeadingEstimate, HeadingTarget, LandingStatus
+from services.controller.settings import ControllerSettings
+
+State = Literal["search", "align", "approach", "avoid", "land", "landed", "abort", "hover"]
+InputName = Literal["heading", "collision", "landing"]
+Message = HeadingEstimate | CollisionRisk | LandingStatus
+
+
+@dataclass(frozen=True)
+class Command:
+    """The fields of a VelocityCommand, plus what the evaluator and status line want to see."""
+
+    vx_mps: float
+    vy_mps: float
+    vz_mps: float
+    yaw_rate_radps: float
+    state: State
+    reason: str
+    frame_seq: int
+    heading_error_deg: float | None = None
+    target_id: int | None = None
+
+
+@dataclass
+class _Last:
+    at_s: float
+    msg: Message
+
+
+def _clamp(x: float, limit: float) -> float:
+    return max(-limit, min(limit, x))
+
+
+def _sign(x: float) -> float:
+    return 1.0 if x >= 0.0 else -1.0
+
+
+class Controller:
+    def __init__(self, settings: ControllerSettings, now_s: float = 0.0) -> None:
+        self.s = settings
+        self.state: State = "search"
+        self._entered_s = now_s
+        self._resume: State = "search"
+        self._good: dict[InputName, _Last] = {}
+        self._bad_since: dict[InputName, float] = {}
+        self._last_now: float | None = None
+        self._vx = 0.0
+        self._yaw = 0.0
+        self._target_id: int | None = None
+        self._target_seen_s: float | None = None
+        self._clear_since: float | None = None
+        self._pad_streak = 0
+        self._pad_seen_s: float | None = None
+        self._integral = (0.0, 0.0)
+
+    def configure(self, settings: ControllerSettings) -> None:
+        """Apply new settings live; the state and the filters carry on."""
+        self.s = settings
+
+    # --- inputs
+    def _ingest(self, now: float, name: InputName, msg: Message | None) -> None:
+        if msg is None:
+            return
+        if msg.header.valid:
+            self._good[name] = _Last(now, msg)
+            self._bad_since.pop(name, None)
+            if isinstance(msg, LandingStatus):
+                seen = msg.pad_visible and msg.confidence >= self.s.pad_confidence
+                self._pad_streak = self._pad_streak + 1 if seen else 0
+                if seen:
+                    self._pad_seen_s = now
+        else:
+            self._bad_since.setdefault(name, now)
+
+    def _stale_reason(self, now: float) -> str | None:
+        for name in self.s.require:
+            last = self._good.get(name)
+            if last is None:
+                bad = name in self._bad_since
+                return f"{name} {'invalid' if bad else 'never received'}"
+            age = now - last.at_s
+            if age > self.s.stale_age_s:
+                what = "invalid" if name in self._bad_since else "stale"
+                return f"{name} {what}: last good {age:.2f} s ago > {self.s.stale_age_s:.2f} s"
+        return None
+
+    def _fresh(self, name: InputName, now: float) -> Message | None:
+        last = self._good.get(name)
+        if last is None or now - last.at_s > self.s.stale_age_s:
+            return None
+        return last.msg
+
+    def _seq(self, name: InputName) -> int:
+        last = self._good.get(name)
+        return 0 if last is None else last.msg.frame_seq
+
+    # --- target choice
+    def _choose(self, est: HeadingEstimate | None) -> HeadingTarget | None:
+        if est is None or not est.targets:
+            return None
+        if self.s.target == "track":
+            return next((t for t in est.targets if t.track_id == self.s.target_track_id), None)
+        best = max(est.targets, key=lambda t: t.area)
+        locked = next((t for t in est.targets if self._target_id is not None and t.track_id == self._target_id), None)
+        if locked is not None and locked.track_id >= 0 and best.area <= locked.area * (1.0 + self.s.switch_margin):
+            return locked
+        return best
+
+    # --- the loop
+    def update(
+        self,
+        now: float,
+        heading: HeadingEstimate | None = None,
+        collision: CollisionRisk | None = None,
+        landing: LandingStatus | None = None,
+    ) -> Command:
+        """Advance to `now` (seconds, monotonic) with whatever messages arrived since the last call."""
+        dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
+        self._last_now = now
+        self._ingest(now, "heading", heading)
+        self._ingest(now, "collision", collision)
+        self._ingest(now, "landing", landing)
+        if self.state == "landed":
+            return self._out(0, 0, 0, 0, "touched down", self._seq("landing"))
+        if not self.s.enabled:
+            return self._hover(now, "disabled by config")
+        stale = self._stale_reason(now)
+        if stale is not None:
+            return self._hover(now, stale)
+        if self.state == "hover":
+            self._enter(now, "align" if self._resume in ("approach", "avoid") else self._resume)
+        return self._step(now, dt)
+
+    def _step(self, now: float, dt: float) -> Command:
+        est = self._fresh("heading", now)
+        coll = self._fresh("collision", now)
+        pad = self._fresh("landing", now)
+        target = self._choose(est if isinstance(est, HeadingEstimate) else None)
+        if target is not None:
+            self._target_id = target.track_id
+            self._target_seen_s = now
+        p = coll.probability if isinstance(coll, CollisionRisk) else 0.0
+        steer = coll.steering if isinstance(coll, CollisionRisk) else 0.0
+        pad_ok = self._pad_streak >= self.s.pad_confirm_frames and isinstance(pad, LandingStatus)
+        lost = self._target_seen_s is None or now - self._target_seen_s > self.s.target_lost_s
+        in_state = now - self._entered_s
+
+        if self.state in ("search", "align", "approach") and pad_ok:
+            self._enter(now, "land")
+        elif self.state == "search" and target is not None:
+            self._enter(now, "align")
+        elif self.state in ("align", "approach") and target is None and lost:
+            self._enter(now, "search")
+        elif self.state == "align" and target is not None and abs(target.heading_deg) <= self.s.align_deg:
+            self._enter(now, "approach")
+        elif self.state == "approach" and p >= self.s.avoid_enter_prob:
+            self._enter(now, "avoid")
+        elif self.state == "approach" and target is not None and abs(target.heading_deg) > self.s.realign_deg:
+            self._enter(now, "align")
+        elif self.state == "avoid":
+            self._clear_since = (self._clear_since or now) if p < self.s.avoid_exit_prob else None
+            if self._clear_since is not None and now - self._clear_since >= self.s.avoid_clear_s:
+                self._enter(now, "align")
+            elif in_state > self.s.avoid_timeout_s:
+                self._enter(now, "abort")
+        elif self.state == "land" and (self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s):
+            self._enter(now, "abort")
+        elif self.state == "abort" and in_state >= self.s.abort_climb_s:
+            self._enter(now, "search")
+
+        c1 = max(self._seq("heading"), self._seq("collision"))
+        if self.state == "search":
+            return self._fly(dt, self.s.search_vx_mps, 0.0, 0.0, self.s.search_yaw_rate_radps, "no target", c1)
+        if self.state in ("align", "approach"):
+            return self._track(dt, target, p, c1)
+        if self.state == "avoid":
+            why = f"p_coll {p:.2f}, steering {steer:+.2f}"
+            yaw = self.s.avoid_yaw_gain * steer
+            return self._fly(dt, 0.0, _sign(steer) * self.s.avoid_vy_mps, 0.0, yaw, why, self._seq("collision"))
+        if self.state == "land":
+            return self._land(now, dt, pad if isinstance(pad, LandingStatus) else None)
+        return self._fly(dt, 0.0, 0.0, self.s.abort_climb_mps, 0.0, "climbing clear", c1)  # abort
+
+    def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:
+        if target is None:  # briefly lost (e.g. the UGV slips under C1 at the end of the approach): coast
+            return self._fly(dt, self._vx if self.state == "approach" else 0.0, 0.0, 0.0, 0.0, "target lost", seq)
+        err_deg = target.heading_deg
+        yaw = self.s.yaw_kp * math.radians(err_deg)
+        vx = 0.0
+        if self.state == "approach":
+            slow = max(0.0, 1.0 - abs(err_deg) / self.s.heading_slowdown_deg)
+            vx = (1.0 - p) * self.s.approach_vx_mps * slow
+        why = f"target {target.track_id} at {err_deg:+.2f} deg, p_coll {p:.2f}"
+        cmd = self._fly(dt, vx, 0.0, 0.0, yaw, why, seq)
+        return Command(
+            cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps, cmd.state, cmd.reason, seq, err_deg, target.track_id
+        )
+
+    def _land(self, now: float, dt: float, pad: LandingStatus | None) -> Command:
+        seq = self._seq("landing")
+        if pad is None or not pad.pad_visible:  # within pad_lost_s: hold position, do not descend blind
+            return self._fly(dt, 0.0, 0.0, 0.0, 0.0, "pad out of view", seq)
+        if pad.size >= self.s.landed_pad_size:
+            self._enter(now, "landed")
+            return self._out(0, 0, 0, 0, f"pad size {pad.size:.2f}: touched down", seq)
+        # Image +y is down; with the image top along body +x, a pad below centre lies behind. Image +x is right,
+        # which is body −y.
+        fwd = -pad.offset_y if self.s.c2_up_is_forward else pad.offset_y
+        left = -pad.offset_x if self.s.c2_up_is_forward else pad.offset_x
+        ix, iy = self._integral
+        ix = _clamp(ix + fwd * dt, 2.0)
+        iy = _clamp(iy + left * dt, 2.0)
+        self._integral = (ix, iy)
+        vx = self.s.centre_kp * fwd + self.s.centre_ki * ix
+        vy = self.s.centre_kp * left + self.s.centre_ki * iy
+        centred = max(abs(pad.offset_x), abs(pad.offset_y)) <= self.s.centre_tolerance
+        vz = -self.s.descent_mps if centred else 0.0
+        self._vx = vx
+        why = f"pad at ({pad.offset_x:+.2f}, {pad.offset_y:+.2f}) size {pad.size:.2f}"
+        return self._out(vx, vy, vz, 0.0, why, seq)
+
+    # --- outputs
+    def _alpha(self, alpha: float, dt: float) -> float:
+        # α is per nominal period; rescale so the filter's time constant does not depend on the update rate.
+        return 1.0 - (1.0 - alpha) ** (dt * self.s.rate_hz) if alpha < 1.0 else 1.0
+
+    def _fly(self, dt: float, vx: float, vy: float, vz: float, yaw: float, why: str, seq: int) -> Command:
+        a = self._alpha(self.s.speed_alpha, dt)
+        self._vx = (1.0 - a) * self._vx + a * vx
+        b = self._alpha(self.s.yaw_alpha, dt)
+        self._yaw = (1.0 - b) * self._yaw + b * yaw
+        return self._out(self._vx, vy, vz, self._yaw, why, seq)
+
+    def _out(self, vx: float, vy: float, vz: float, yaw: float, why: str, seq: int) -> Command:
+        s = self.s
+        return Command(
+            _clamp(vx, s.max_vx_mps),
+            _clamp(vy, s.max_vy_mps),
+            _clamp(vz, s.max_vz_mps),
+            _clamp(yaw, s.max_yaw_rate_radps),
+            self.state,
+            why[:512],
+            seq,
+        )
+
+    def _hover(self, now: float, why: str) -> Command:
+        if self.state != "hover":
+            self._resume = self.state
+            self._enter(now, "hover")
+        seq = max(self._seq("heading"), self._seq("collision"))
+        return Command(0.0, 0.0, 0.0, 0.0, "hover", why[:512], seq)
+
+    def _enter(self, now: float, state: State) -> None:
+        if state == self.state:
+            return
+        self.state = state
+        self._entered_s = now
+        self._clear_since = None
+        if state in ("hover", "search", "land", "abort"):
+            self._vx = 0.0
+            self._yaw = 0.0
+        if state == "land":
+            self._integral = (0.0, 0.0)
+            self._pad_seen_s = now

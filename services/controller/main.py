@@ -1,0 +1,68 @@
+"""The controller service: heading, collision and landing in, cmd_vel out.
+
+It publishes at once on each new heading (the frame-to-command path) and otherwise at `rate_hz`, so the failsafe
+hover keeps going out when every input has stopped — an autopilot's own offboard timeout (PX4: 1 s) never has
+to trip. Settings are served live at `uavugv/<vehicle>/controller/config`.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from schemas.messages import VelocityCommand
+from services.controller.core import Controller
+from services.controller.settings import ControllerSettings
+from services.runtime import Node, load_settings
+from services.runtime.config import LiveConfig
+
+log = logging.getLogger("controller")
+
+
+def _newest(inbox: Any) -> Any:
+    items = inbox.drain()
+    return items[-1][1] if items else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    settings = load_settings(ControllerSettings, "controller", argv, description=__doc__)
+    ctl = Controller(settings)
+    with Node("controller", settings) as node:
+        inboxes = {
+            name: node.subscribe(name, max_age_s=settings.stale_age_s, newest_only=True)
+            for name in ("heading", "collision", "landing")
+        }
+        pub = node.publisher("cmd_vel")
+        due = {"next": 0.0}
+        with LiveConfig(node.session, node.vehicle, "controller", settings, ctl.configure, node.wake) as live:
+
+            def step(now: float) -> None:
+                if live.serve():
+                    log.info("settings changed: %s", live.settings)
+                got = {name: _newest(box) for name, box in inboxes.items()}
+                for name, msg in got.items():
+                    if msg is not None:
+                        node.freshness.seen(name, now)
+                cmd = ctl.update(now, got["heading"], got["collision"], got["landing"])
+                s = ctl.s
+                if now < due["next"] and not (s.publish_on_input and got["heading"] is not None):
+                    return
+                due["next"] = now + 1.0 / s.rate_hz
+                pub.put(
+                    VelocityCommand(
+                        header=pub.header(),
+                        frame_seq=cmd.frame_seq,
+                        vx_mps=cmd.vx_mps,
+                        vy_mps=cmd.vy_mps,
+                        vz_mps=cmd.vz_mps,
+                        yaw_rate_radps=cmd.yaw_rate_radps,
+                        state=cmd.state,
+                        reason=cmd.reason,
+                    )
+                )
+                node.detail = f"{cmd.state}: {cmd.reason}"
+                if cmd.heading_error_deg is not None:
+                    node.metrics["heading_error_deg"] = cmd.heading_error_deg
+
+            node.spin(step, period_s=1.0 / settings.rate_hz, duration_s=settings.duration_s)
+    return 0

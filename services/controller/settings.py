@@ -1,0 +1,94 @@
+"""Every controller parameter, typed and bounded, so the loader, the live config path and the evaluator all
+refuse the same bad values with a message naming the setting.
+
+Conventions: REP-103 body frame (x forward, y left, z up, yaw positive counter-clockwise); SI units unless the
+name says otherwise. Low-pass filters follow DroNet's `new = (1 − α)·old + α·target`, so α = 1 means no filtering
+and a smaller α smooths more; α is defined per nominal period 1/rate_hz and rescaled to the actual time step.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
+
+from services.runtime.settings import NodeSettings
+
+Gain = Annotated[float, Meta(ge=0.0, le=20.0)]
+Alpha = Annotated[float, Meta(gt=0.0, le=1.0)]
+Prob = Annotated[float, Meta(ge=0.0, le=1.0)]
+Seconds = Annotated[float, Meta(ge=0.0, le=60.0)]
+Deg = Annotated[float, Meta(ge=0.0, le=180.0)]
+Speed = Annotated[float, Meta(ge=0.0, le=10.0)]
+Rate = Annotated[float, Meta(ge=0.0, le=5.0)]
+InputName = Literal["heading", "collision", "landing"]
+
+
+class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
+    # Loop and failsafe.
+    rate_hz: Annotated[float, Meta(ge=1.0, le=200.0)] = 30.0  # command heartbeat, also the α reference period
+    publish_on_input: bool = True  # also publish at once on each new heading (frame-to-command latency)
+    stale_age_s: Annotated[float, Meta(ge=0.01, le=10.0)] = 0.3  # older (or invalid for longer) → hover
+    require: list[InputName] = msgspec.field(default_factory=lambda: ["heading", "collision", "landing"])
+    enabled: bool = True  # false: an operator hold, hover until set back
+    duration_s: Annotated[float, Meta(gt=0.0, le=1e6)] | None = None  # run this long, then exit (tests, demo)
+
+    # Output limits (applied to every command, whatever the state).
+    max_vx_mps: Speed = 1.0
+    max_vy_mps: Speed = 0.5
+    max_vz_mps: Speed = 0.5
+    max_yaw_rate_radps: Rate = 1.0
+
+    # Target choice among tracked UGVs: the nearest (largest box) or one track id.
+    target: Literal["nearest", "track"] = "nearest"
+    target_track_id: Annotated[int, Meta(ge=-1, le=2**31 - 1)] = -1
+    switch_margin: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.25  # another UGV must look this much bigger
+    target_lost_s: Seconds = 1.0  # no target for this long → search
+
+    # Search: a slow yaw scan, optionally drifting forward along a default path.
+    search_yaw_rate_radps: Annotated[float, Meta(ge=-5.0, le=5.0)] = 0.3
+    search_vx_mps: Speed = 0.0
+
+    # Align and approach: yaw-rate P control on the predicted heading.
+    yaw_kp: Gain = 2.0  # rad/s per rad of heading error
+    yaw_alpha: Alpha = 1.0
+    align_deg: Deg = 1.0  # |error| within this → approach
+    realign_deg: Deg = 8.0  # |error| beyond this during approach → align
+    approach_vx_mps: Speed = 0.8  # v_max of DroNet's (1 − p_coll)·v_max
+    heading_slowdown_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 10.0  # speed × max(0, 1 − |err|/this)
+    speed_alpha: Alpha = 0.3
+
+    # Avoid: evasive side-step and yaw towards the free side (DroNet's steering) while p_coll is high.
+    avoid_enter_prob: Prob = 0.7
+    avoid_exit_prob: Prob = 0.4
+    avoid_clear_s: Seconds = 0.5  # p_coll below the exit level this long → resume
+    avoid_vy_mps: Speed = 0.3
+    avoid_yaw_gain: Rate = 0.5  # rad/s per unit of steering
+    avoid_timeout_s: Seconds = 10.0  # still blocked after this → abort
+
+    # Land: C2 must see the pad on consecutive frames; centre on its offset, descend when centred.
+    pad_confidence: Prob = 0.6
+    pad_confirm_frames: Annotated[int, Meta(ge=1, le=100)] = 3
+    pad_lost_s: Seconds = 1.0  # pad out of view this long while landing → abort
+    centre_kp: Gain = 1.0  # m/s per unit of normalised offset
+    centre_ki: Gain = 0.5  # integral term: follows a moving UGV without a steady lag
+    centre_tolerance: Prob = 0.25  # |offset| within this → descend
+    descent_mps: Speed = 0.3
+    landed_pad_size: Prob = 0.6  # apparent pad width over image width at touchdown
+    c2_up_is_forward: bool = True  # C2 image top points along body +x (else body −x)
+
+    # Abort: climb for a while, then search again.
+    abort_climb_mps: Speed = 0.3
+    abort_climb_s: Seconds = 2.0
+
+    def __post_init__(self) -> None:
+        # Cross-field rules; msgspec reports a ValueError raised here as a validation error.
+        if self.avoid_exit_prob >= self.avoid_enter_prob:
+            raise ValueError("avoid_exit_prob must be below avoid_enter_prob")
+        if self.realign_deg <= self.align_deg:
+            raise ValueError("realign_deg must be above align_deg")
+        if self.target == "track" and self.target_track_id < 0:
+            raise ValueError("target 'track' needs target_track_id >= 0")
+        if len(set(self.require)) != len(self.require):
+            raise ValueError("require lists an input twice")

@@ -1,0 +1,293 @@
+"""Contract tests of the controller's state machine: every transition, the failsafe, the limits, target choice."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import pytest
+
+from schemas.messages import CollisionRisk, Header, HeadingEstimate, HeadingTarget, LandingStatus
+from services.controller.core import Command, Controller
+from services.controller.settings import ControllerSettings
+
+DT = 1.0 / 30.0
+
+
+def hdr(seq: int, valid: bool = True) -> Header:
+    return Header(stamp_ns=0, seq=seq, source="test", valid=valid)
+
+
+def heading(seq: int, *targets: tuple[int, float, float], valid: bool = True) -> HeadingEstimate:
+    """targets: (track_id, heading_deg, area)."""
+    tg = [HeadingTarget(track_id=t, heading_deg=h, area=a) for t, h, a in targets]
+    return HeadingEstimate(header=hdr(seq, valid), frame_seq=seq, targets=tg)
+
+
+def coll(seq: int, p: float = 0.0, steer: float = 0.0, valid: bool = True) -> CollisionRisk:
+    return CollisionRisk(header=hdr(seq, valid), frame_seq=seq, probability=p, steering=steer)
+
+
+def pad(seq: int, visible: bool = False, ox: float = 0.0, oy: float = 0.0, size: float = 0.2) -> LandingStatus:
+    return LandingStatus(
+        header=hdr(seq),
+        frame_seq=seq,
+        pad_visible=visible,
+        confidence=0.9 if visible else 0.0,
+        offset_x=ox,
+        offset_y=oy,
+        size=size,
+    )
+
+
+class Sim:
+    """Drives a controller at 30 Hz with every input fresh unless told otherwise."""
+
+    def __init__(self, **overrides: object) -> None:
+        self.s = msgspec.convert(overrides, ControllerSettings)
+        self.ctl = Controller(self.s)
+        self.t = 0.0
+        self.seq = 0
+
+    def step(
+        self,
+        targets: tuple[tuple[int, float, float], ...] = (),
+        p: float = 0.0,
+        steer: float = 0.0,
+        landing: LandingStatus | None = None,
+        send: tuple[str, ...] = ("heading", "collision", "landing"),
+    ) -> Command:
+        self.t += DT
+        self.seq += 1
+        h = heading(self.seq, *targets) if "heading" in send else None
+        c = coll(self.seq, p, steer) if "collision" in send else None
+        ld = (landing or pad(self.seq)) if "landing" in send else None
+        return self.ctl.update(self.t, h, c, ld)
+
+    def run(self, n: int, **kw: object) -> Command:
+        cmd = self.step(**kw)  # type: ignore[arg-type]
+        for _ in range(n - 1):
+            cmd = self.step(**kw)  # type: ignore[arg-type]
+        return cmd
+
+
+def test_search_scans_without_a_target() -> None:
+    sim = Sim(search_yaw_rate_radps=0.3)
+    cmd = sim.run(5)
+    assert cmd.state == "search"
+    assert cmd.yaw_rate_radps == pytest.approx(0.3)
+    assert cmd.vx_mps == 0.0 and cmd.vz_mps == 0.0
+
+
+def test_search_to_align_turns_towards_the_target() -> None:
+    sim = Sim(yaw_kp=2.0)
+    sim.run(3)
+    cmd = sim.step(targets=((1, 20.0, 0.01),))
+    assert cmd.state == "align"
+    assert cmd.yaw_rate_radps == pytest.approx(2.0 * math.radians(20.0))  # REP-103: UGV left → turn left
+    cmd = sim.step(targets=((1, -20.0, 0.01),))
+    assert cmd.yaw_rate_radps < 0 and cmd.vx_mps == 0.0
+    assert cmd.heading_error_deg == -20.0 and cmd.target_id == 1
+
+
+def test_align_to_approach_within_threshold_then_speed_follows_dronet() -> None:
+    sim = Sim(align_deg=1.0, approach_vx_mps=0.8, speed_alpha=1.0, heading_slowdown_deg=10.0)
+    sim.step(targets=((1, 5.0, 0.01),))
+    assert sim.step(targets=((1, 1.5, 0.01),)).state == "align"
+    cmd = sim.step(targets=((1, 0.5, 0.01),), p=0.25)
+    assert cmd.state == "approach"
+    # (1 − p)·v_max·(1 − |err|/slowdown)
+    assert cmd.vx_mps == pytest.approx(0.75 * 0.8 * (1 - 0.5 / 10.0))
+
+
+def test_approach_speed_is_low_pass_filtered() -> None:
+    sim = Sim(speed_alpha=0.3, approach_vx_mps=0.8)
+    sim.step(targets=((1, 0.0, 0.01),))
+    speeds = [sim.step(targets=((1, 0.0, 0.01),)).vx_mps for _ in range(30)]
+    assert speeds[0] == pytest.approx(0.3 * 0.8)  # one nominal period: new = (1 − α)·0 + α·target
+    assert all(b > a for a, b in zip(speeds, speeds[1:], strict=False))
+    assert speeds[-1] == pytest.approx(0.8, abs=1e-3)
+
+
+def test_approach_realigns_on_large_error() -> None:
+    sim = Sim(realign_deg=8.0)
+    sim.run(2, targets=((1, 0.0, 0.01),))
+    assert sim.ctl.state == "approach"
+    assert sim.step(targets=((1, 5.0, 0.01),)).state == "approach"
+    assert sim.step(targets=((1, 9.0, 0.01),)).state == "align"
+
+
+def test_target_lost_coasts_then_searches() -> None:
+    sim = Sim(target_lost_s=0.5, speed_alpha=1.0)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    cmd = sim.step()
+    assert cmd.state == "approach" and cmd.reason == "target lost" and cmd.vx_mps > 0
+    cmd = sim.run(20)
+    assert cmd.state == "search"
+
+
+def test_avoid_when_collision_likely_then_resume() -> None:
+    sim = Sim(avoid_enter_prob=0.7, avoid_exit_prob=0.4, avoid_clear_s=0.2, avoid_vy_mps=0.3)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    cmd = sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=-0.5)
+    assert cmd.state == "avoid"
+    assert cmd.vy_mps == pytest.approx(-0.3) and cmd.yaw_rate_radps < 0  # steering right → right
+    assert sim.run(20, targets=((1, 0.0, 0.01),), p=0.5).state == "avoid"  # hysteresis: not yet clear
+    cmd = sim.run(3, targets=((1, 0.0, 0.01),), p=0.1)
+    assert cmd.state == "avoid"  # clear for less than avoid_clear_s
+    assert sim.run(10, targets=((1, 0.0, 0.01),), p=0.1).state in ("align", "approach")
+
+
+def test_avoid_times_out_to_abort_then_search() -> None:
+    sim = Sim(avoid_timeout_s=0.5, abort_climb_s=0.5, abort_climb_mps=0.3)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    sim.step(targets=((1, 0.0, 0.01),), p=0.95)
+    cmd = sim.run(20, targets=((1, 0.0, 0.01),), p=0.95)
+    assert cmd.state == "abort" and cmd.vz_mps == pytest.approx(0.3) and cmd.vx_mps == 0.0
+    assert sim.run(20).state == "search"
+
+
+def test_land_needs_consecutive_confirmations_and_centres() -> None:
+    sim = Sim(pad_confirm_frames=3, centre_kp=1.0, centre_ki=0.0, centre_tolerance=0.2, descent_mps=0.3)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    seen = pad(0, visible=True, ox=0.5, oy=-0.5)
+    assert sim.step(landing=seen).state == "approach"
+    assert sim.step(landing=seen).state == "approach"
+    cmd = sim.step(landing=seen)
+    assert cmd.state == "land"
+    # pad ahead (image up) and right (image +x): forward, rightward (−y), no descent until centred
+    assert cmd.vx_mps == pytest.approx(0.5) and cmd.vy_mps == pytest.approx(-0.5) and cmd.vz_mps == 0.0
+    cmd = sim.step(landing=pad(sim.seq + 1, visible=True, ox=0.05, oy=0.1))
+    assert cmd.vz_mps == pytest.approx(-0.3)
+    assert cmd.frame_seq == sim.seq  # a landing command comes from the C2 frame
+
+
+def test_land_ignores_collision_and_lands_on_pad_size() -> None:
+    sim = Sim(pad_confirm_frames=1, landed_pad_size=0.6)
+    sim.step(landing=pad(0, visible=True))
+    assert sim.ctl.state == "land"
+    assert sim.step(landing=pad(0, visible=True), p=0.99).state == "land"
+    cmd = sim.step(landing=pad(0, visible=True, size=0.7))
+    assert cmd.state == "landed" and (cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps) == (0, 0, 0, 0)
+    assert sim.run(5, send=()).state == "landed"  # terminal, even with no inputs
+
+
+def test_land_pad_lost_aborts() -> None:
+    sim = Sim(pad_confirm_frames=1, pad_lost_s=0.3)
+    sim.step(landing=pad(0, visible=True))
+    cmd = sim.step()
+    assert cmd.state == "land" and cmd.vz_mps == 0.0  # never descends blind
+    assert sim.run(12).state == "abort"
+
+
+def test_failsafe_hovers_within_stale_age_and_names_the_input() -> None:
+    sim = Sim(stale_age_s=0.3)
+    sim.run(5, targets=((1, 0.0, 0.01),))
+    t_good = sim.t
+    states = []
+    for _ in range(15):
+        cmd = sim.step(send=("heading", "landing"))  # collision stops
+        states.append((sim.t - t_good, cmd))
+    for age, cmd in states:
+        if age > 0.3 + 1e-9:
+            assert cmd.state == "hover" and "collision" in cmd.reason
+            assert (cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps) == (0, 0, 0, 0)
+        else:
+            assert cmd.state != "hover"
+    # back to fresh → resumes, re-acquiring the heading before moving forward again
+    assert sim.step(targets=((1, 5.0, 0.01),)).state == "align"  # would stay approach at 5° (realign 8°)
+
+
+def test_invalid_input_does_not_refresh() -> None:
+    sim = Sim(stale_age_s=0.3)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    for _ in range(12):
+        sim.t += DT
+        sim.seq += 1
+        cmd = sim.ctl.update(sim.t, heading(sim.seq, (1, 0.0, 0.01), valid=False), coll(sim.seq), pad(sim.seq))
+    assert cmd.state == "hover" and cmd.reason.startswith("heading invalid")
+
+
+def test_never_received_is_hover() -> None:
+    cmd = Controller(ControllerSettings()).update(1.0, None, coll(1), pad(1))
+    assert cmd.state == "hover" and cmd.reason == "heading never received"
+
+
+def test_required_inputs_are_configurable() -> None:
+    sim = Sim(require=["heading", "collision"])
+    assert sim.step(send=("heading", "collision")).state == "search"
+
+
+def test_disabled_is_a_hover_hold() -> None:
+    sim = Sim()
+    sim.run(3, targets=((1, 10.0, 0.01),))
+    sim.ctl.configure(msgspec.structs.replace(sim.s, enabled=False))
+    cmd = sim.step(targets=((1, 10.0, 0.01),))
+    assert cmd.state == "hover" and cmd.reason == "disabled by config" and cmd.yaw_rate_radps == 0.0
+
+
+def test_limits_on_every_output() -> None:
+    sim = Sim(
+        max_yaw_rate_radps=0.2,
+        max_vx_mps=0.1,
+        max_vy_mps=0.05,
+        max_vz_mps=0.1,
+        approach_vx_mps=2.0,
+        speed_alpha=1.0,
+        avoid_vy_mps=1.0,
+        avoid_yaw_gain=5.0,
+        pad_confirm_frames=1,
+        centre_kp=10.0,
+        descent_mps=1.0,
+        centre_tolerance=1.0,
+        yaw_kp=20.0,
+    )
+    cmds = [
+        sim.step(targets=((1, 90.0, 0.01),)),
+        sim.run(3, targets=((1, 0.0, 0.01),)),
+        sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=1.0),
+    ]
+    sim.run(30, targets=((1, 0.0, 0.01),))
+    cmds.append(sim.step(landing=pad(0, visible=True, ox=-1.0, oy=-1.0)))
+    assert [c.state for c in cmds] == ["align", "approach", "avoid", "land"]
+    for c in cmds:
+        assert abs(c.yaw_rate_radps) <= 0.2 and abs(c.vx_mps) <= 0.1
+        assert abs(c.vy_mps) <= 0.05 and abs(c.vz_mps) <= 0.1
+    assert cmds[0].yaw_rate_radps == pytest.approx(0.2) and cmds[3].vz_mps == pytest.approx(-0.1)
+
+
+def test_target_nearest_with_hysteresis() -> None:
+    sim = Sim(switch_margin=0.25)
+    assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.01))).target_id == 1
+    assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.024))).target_id == 1  # within the margin: keep
+    assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.03))).target_id == 2
+    assert sim.step(targets=((1, 10.0, 0.02),)).target_id == 1  # locked one gone: nearest again
+
+
+def test_target_by_track_id() -> None:
+    sim = Sim(target="track", target_track_id=7)
+    cmd = sim.step(targets=((3, 10.0, 0.05), (7, -4.0, 0.01)))
+    assert cmd.target_id == 7 and cmd.heading_error_deg == -4.0
+    assert sim.step(targets=((3, 10.0, 0.05),)).reason == "target lost"
+
+
+def test_every_command_carries_its_frame_seq() -> None:
+    sim = Sim()
+    for _ in range(5):
+        assert sim.step(targets=((1, 3.0, 0.01),)).frame_seq == sim.seq
+
+
+@pytest.mark.parametrize(
+    ("changes", "needle"),
+    [
+        ({"stale_age_s": 0.0}, "stale_age_s"),
+        ({"max_yaw_rate_radps": float("nan")}, "max_yaw_rate_radps"),
+        ({"avoid_exit_prob": 0.9}, "avoid_exit_prob"),
+        ({"target": "track"}, "target_track_id"),
+        ({"speed_alpha": 0.0}, "speed_alpha"),
+        ({"bogus": 1}, "bogus"),
+    ],
+)
+def test_settings_refuse_bad_values(changes: dict[str, object], needle: str) -> None:
+    with pytest.raises(msgspec.ValidationError, match=needle):
+        msgspec.convert(changes, ControllerSettings)
