@@ -46,6 +46,7 @@ class UpOptions:
     gateway_port: int = 8080
     service_args: dict[str, list[str]] = field(default_factory=dict)
     profiles_file: Path = PROFILES_FILE
+    service_log_level: str | None = None  # passed to every service as --log-level (the demo keeps them quiet)
 
 
 def add_up_args(p: argparse.ArgumentParser) -> None:
@@ -142,6 +143,8 @@ class Launcher:
             if entry.name == "gateway":
                 argv += ["--port", str(o.gateway_port)]
                 self.gateway_url = f"http://127.0.0.1:{o.gateway_port}"
+            if o.service_log_level:
+                argv += ["--log-level", o.service_log_level]
             argv += o.service_args.get(entry.name, [])
             self.sup.add(entry.name, argv)
         unknown = set(o.service_args) - {c.name for c in self.sup.children}

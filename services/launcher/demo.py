@@ -1,0 +1,151 @@
+"""`uavugv demo`: the whole system that exists, live, with a one-line status and a summary at the end.
+
+Today the frame source is the camera service reading a short synthetic clip the demo writes itself (or the video
+or image folder given with `--video`). The simulator takes over as the default source by changing DEFAULT_SOURCE
+below to "sim"; everything else stays the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from services.launcher.main import DEFAULT_LISTEN, Launcher, UpOptions, install_stop_signals
+from services.launcher.profiles import ROOT, SOURCES
+
+log = logging.getLogger("demo")
+DEFAULT_SOURCE = "camera"
+CLIP = ROOT / "runs" / "demo" / "synthetic.avi"
+
+
+def synthetic_clip(path: Path, frames: int = 150, width: int = 320, height: int = 240, fps: float = 30.0) -> Path:
+    """A few seconds of a dark box (a stand-in UGV) crossing a textured floor; written once, then reused."""
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    floor = cv2.GaussianBlur(rng.integers(90, 170, (height, width), dtype=np.uint8), (7, 7), 0)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (width, height), True)
+    if not writer.isOpened():
+        raise RuntimeError(f"OpenCV cannot write {path}")
+    for i in range(frames):
+        img = cv2.cvtColor(floor, cv2.COLOR_GRAY2BGR)
+        x = int((width - 60) * (0.5 + 0.45 * np.sin(2 * np.pi * i / frames)))
+        y = int(height * 0.55 + 10 * np.cos(4 * np.pi * i / frames))
+        cv2.rectangle(img, (x, y), (x + 60, y + 36), (30, 30, 30), -1)
+        cv2.putText(img, f"{i:03d}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+        writer.write(img)
+    writer.release()
+    return path
+
+
+def fetch_health(url: str) -> dict[str, Any] | None:
+    try:
+        with urllib.request.urlopen(f"{url}/health", timeout=0.5) as resp:
+            data: dict[str, Any] = json.loads(resp.read())
+            return data
+    except (urllib.error.URLError, OSError, ValueError):
+        return None
+
+
+def status_line(elapsed_s: float, health: dict[str, Any] | None) -> str:
+    if health is None:
+        return f"[{elapsed_s:5.0f}s] waiting for the gateway"
+    parts = [f"[{elapsed_s:5.0f}s] {health['alive']}/{len(health['services'])} alive"]
+    for name, svc in health["services"].items():
+        label = name.split("/", 1)[1]
+        state = (svc["state"] or "?") if svc["alive"] else "down"
+        metrics = (svc["status"] or {}).get("metrics", {})
+        fps = f" {metrics['fps']:.1f}fps" if "fps" in metrics else ""
+        parts.append(f"{label}:{state}{fps}")
+    return " | ".join(parts)
+
+
+def summary(launcher: Launcher, health: dict[str, Any] | None, elapsed_s: float) -> list[str]:
+    lines = [f"demo ran {elapsed_s:.1f} s"]
+    services = (health or {}).get("services", {})
+    for child in launcher.sup.children:
+        svc = services.get(f"{launcher.opts.vehicle}/{child.name}", {})
+        status = svc.get("status") or {}
+        sent = {k: v for k, v in status.get("counters", {}).items() if k.endswith("_sent")}
+        fps = status.get("metrics", {}).get("fps")
+        extra = "".join(f" {k}={v}" for k, v in sent.items()) + (f" fps={fps:.1f}" if fps is not None else "")
+        end = child.final or ("stopped" if child.pids else "not started")
+        lines.append(f"  {child.name:<11} restarts={child.restarts} end={end}{extra}")
+    if launcher.skipped:
+        lines.append(f"  not built yet: {', '.join(launcher.skipped)}")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="uavugv demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--source", choices=SOURCES, default=DEFAULT_SOURCE, help="frame source service")
+    p.add_argument(
+        "--video",
+        default=None,
+        help="video file, image folder or device for the camera (default: a synthetic clip written to runs/demo/)",
+    )
+    p.add_argument("--duration", type=float, default=0.0, help="seconds to run (default: until Ctrl-C)")
+    p.add_argument("--rate-hz", type=float, default=30.0, help="camera frame rate")
+    p.add_argument("--gateway-port", type=int, default=8080)
+    p.add_argument("--listen", default=DEFAULT_LISTEN, help="router endpoint")
+    p.add_argument("--vehicle", default="uav1")
+    args = p.parse_args(argv)
+    logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.getLogger("launcher").setLevel("INFO")
+
+    extra: dict[str, list[str]] = {}
+    if args.source == "camera":
+        video = args.video or str(synthetic_clip(CLIP))
+        extra["camera"] = ["--source", video, "--loop", "--rate-hz", str(args.rate_hz)]
+    opts = UpOptions(
+        profile="all",
+        source=args.source,
+        vehicle=args.vehicle,
+        listen=[args.listen],
+        gateway_port=args.gateway_port,
+        service_args=extra,
+        service_log_level="warning",
+    )
+    launcher = Launcher(opts)
+    stop = threading.Event()
+    install_stop_signals(stop)
+    url = launcher.gateway_url or f"http://127.0.0.1:{args.gateway_port}"
+    print(f"gateway: {url}  (GET /health, /topics)   Ctrl-C to stop", flush=True)
+    tty = sys.stdout.isatty()
+    started = time.monotonic()
+    health: dict[str, Any] | None = None
+    try:
+        if launcher.start(stop):
+            next_line = time.monotonic()
+            while not stop.wait(0.1):
+                launcher.poll()
+                now = time.monotonic()
+                if args.duration and now - started >= args.duration:
+                    break
+                if now >= next_line:
+                    health = fetch_health(url) or health
+                    line = status_line(now - started, health)
+                    print(f"\r{line:<110}" if tty else line, end="" if tty else "\n", flush=True)
+                    next_line = now + (1.0 if tty else 5.0)
+    finally:
+        elapsed = time.monotonic() - started
+        health = fetch_health(url) or health
+        if tty:
+            print()
+        launcher.stop()
+        print("\n".join(summary(launcher, health, elapsed)), flush=True)
+    return 0

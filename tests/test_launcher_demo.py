@@ -1,0 +1,60 @@
+"""`uavugv demo --duration` runs the pipeline that exists, prints the gateway and a status line, and summarises."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import cv2
+from conftest import free_port, uavugv
+
+from services.launcher.demo import status_line, synthetic_clip
+
+
+def test_synthetic_clip_is_readable(tmp_path: Path) -> None:
+    path = synthetic_clip(tmp_path / "clip.avi", frames=12, width=64, height=48)
+    cap = cv2.VideoCapture(str(path))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    assert n == 12
+
+
+def test_demo_runs_for_a_duration_and_summarises(tmp_path: Path) -> None:
+    clip = synthetic_clip(tmp_path / "clip.avi", frames=30, width=64, height=48)
+    gw = free_port()
+    proc = uavugv(
+        "demo",
+        "--duration",
+        "6",
+        "--video",
+        str(clip),
+        "--rate-hz",
+        "10",
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--gateway-port",
+        str(gw),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    out = proc.communicate(timeout=60)[0].decode()
+    assert proc.returncode == 0, out
+    assert f"gateway: http://127.0.0.1:{gw}" in out
+    assert "demo ran" in out and "all stopped" in out
+    m = re.search(r"camera\s+restarts=0 end=stopped frame_c1_sent=(\d+)", out)
+    assert m and int(m.group(1)) > 0, out
+
+
+def test_status_line_names_each_service() -> None:
+    health = {
+        "alive": 1,
+        "services": {
+            "uav1/camera": {"alive": True, "state": "running", "status": {"metrics": {"fps": 29.96}}},
+            "uav1/gateway": {"alive": False, "state": "running", "status": None},
+        },
+    }
+    assert status_line(3.0, health) == "[    3s] 1/2 alive | camera:running 30.0fps | gateway:down"
+    assert "waiting for the gateway" in status_line(0.0, None)
