@@ -1,0 +1,124 @@
+"""Heading logic, free of transport: detections in, one HeadingTarget per tracked UGV out.
+
+Per Detections message: track the boxes (IoU + Kalman, stable IDs), turn each tracked UGV's measured box into
+the model's features, predict its heading (numpy, microseconds), smooth it per track over time, and hand back
+the targets. Staleness is judged by the caller's clock: no detections for `stale_age_s`, or detections that
+arrive marked invalid, make the estimate invalid.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from schemas.messages import Detections, HeadingTarget
+from services.heading.baseline import Camera
+from services.heading.features import NEEDS_CAMERA, box_features
+from services.heading.model import Predictor
+from services.heading.settings import HeadingSettings
+from services.heading.smoothing import HeadingFilter, LagReport, measure_lag
+from services.heading.tracker import Tracker, TrackerConfig
+
+SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
+
+
+@dataclass
+class Output:
+    targets: list[HeadingTarget]
+    valid: bool
+    frame_seq: int
+    stamp_ns: int
+    ann_ms: float = 0.0
+
+
+@dataclass
+class HeadingCore:
+    settings: HeadingSettings
+    predictor: Predictor
+    tracker: Tracker = field(init=False)
+    filters: dict[int, HeadingFilter] = field(default_factory=dict)
+    last_seen_s: float | None = None
+    last_valid: bool = False
+    last_seq: int = 0
+    last_stamp_ns: int = 0
+    frames: int = 0
+    ann_ms_ema: float = 0.0
+
+    def __post_init__(self) -> None:
+        s = self.settings
+        self.tracker = Tracker(
+            TrackerConfig(
+                high=s.track_high,
+                low=s.track_low,
+                new_track=s.track_new,
+                match_iou=s.track_match_iou,
+                max_missed=s.track_max_missed,
+                min_hits=s.track_min_hits,
+            )
+        )
+
+    @classmethod
+    def from_settings(cls, settings: HeadingSettings) -> HeadingCore:
+        return cls(settings, Predictor.load(settings.weights or SHIPPED))
+
+    def lag(self) -> LagReport:
+        s = self.settings
+        return measure_lag(s.smoothing, s.alpha, s.beta, s.nominal_rate_hz)
+
+    def _camera(self, width: int, height: int) -> Camera | None:
+        if self.predictor.model.features not in NEEDS_CAMERA:
+            return None
+        s = self.settings
+        return Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
+
+    def update(self, det: Detections, now_s: float) -> Output:
+        """One detector frame -> the targets seen in it (smoothed headings, stable track IDs)."""
+        self.frames += 1
+        self.last_seen_s = now_s
+        self.last_valid = det.header.valid
+        self.last_seq, self.last_stamp_ns = det.frame_seq, det.header.stamp_ns
+        boxes = np.array([b.bbox_xyxy_px for b in det.boxes], float).reshape(-1, 4)
+        scores = np.array([b.confidence for b in det.boxes], float)
+        tracks = self.tracker.update(boxes, scores)
+        live = {t.track_id for t in self.tracker.tracks}
+        self.filters = {k: f for k, f in self.filters.items() if k in live}
+        if not tracks:
+            return Output([], det.header.valid, det.frame_seq, det.header.stamp_ns)
+        t0 = time.perf_counter()
+        xyxy = np.array([t.box for t in tracks])
+        x = box_features(
+            xyxy, det.width, det.height, self.predictor.model.features, self._camera(det.width, det.height)
+        )
+        mean, std = self.predictor.predict(x)
+        ann_ms = (time.perf_counter() - t0) * 1000
+        self.ann_ms_ema = ann_ms if self.frames == 1 else 0.9 * self.ann_ms_ema + 0.1 * ann_ms
+        t_s = det.header.stamp_ns / 1e9
+        out = []
+        for track, box, heading, spread in zip(tracks, xyxy, mean, std, strict=True):
+            f = self.filters.setdefault(
+                track.track_id, HeadingFilter(self.settings.smoothing, self.settings.alpha, self.settings.beta)
+            )
+            smoothed = float(np.clip(f.update(float(heading), t_s), -180.0, 180.0))
+            area = float((box[2] - box[0]) * (box[3] - box[1]) / (det.width * det.height))
+            out.append(
+                HeadingTarget(
+                    track_id=track.track_id,
+                    heading_deg=smoothed,
+                    uncertainty_deg=float(min(max(spread, 0.0), 360.0)),
+                    bbox_xyxy_px=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
+                    area=float(min(max(area, 0.0), 1.0)),
+                )
+            )
+        return Output(out, det.header.valid, det.frame_seq, det.header.stamp_ns, ann_ms)
+
+    def stale(self, now_s: float) -> bool:
+        return self.last_seen_s is None or now_s - self.last_seen_s > self.settings.stale_age_s
+
+    def idle(self, now_s: float) -> Output | None:
+        """The estimate to publish when no detections came this tick: an invalid one once they are stale."""
+        if not self.stale(now_s):
+            return None
+        return Output([], False, self.last_seq, time.time_ns())

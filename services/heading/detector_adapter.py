@@ -1,0 +1,72 @@
+"""Detector boxes for the offline heading tools (`--boxes detector`), as in the paper: features from detections.
+
+This is the one place heading code touches the detector package, and only offline: training and evaluation
+may run the detector's inference module through this small function; the heading *service* never imports it
+(it receives Detections over Zenoh). Results are cached per dataset and weights under runs/.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from services.heading.dataset import Rows
+from services.heading.tracker import iou_matrix
+
+log = logging.getLogger(__name__)
+MATCH_IOU = 0.5
+CACHE = Path("runs/heading_det_cache")
+
+
+def detect_images(data_dir: str | Path, images: list[str], weights: str | None) -> dict[str, list[list[float]]]:
+    """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels."""
+    import cv2
+
+    from services.detector.infer import Detector  # offline tool only: see the module docstring
+
+    det = Detector(weights)
+    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{det.weights}|{len(images)}".encode()).hexdigest()[:16]
+    cache = CACHE / f"{key}.json"
+    if cache.exists():
+        return dict(json.loads(cache.read_text()))
+    out: dict[str, list[list[float]]] = {}
+    for k in range(0, len(images), 16):
+        chunk = images[k : k + 16]
+        frames = [cv2.imread(str(Path(data_dir) / p), cv2.IMREAD_GRAYSCALE) for p in chunk]
+        missing = [p for p, f in zip(chunk, frames, strict=True) if f is None]
+        if missing:
+            raise FileNotFoundError(f"cannot read {missing[0]} under {data_dir}")
+        for p, d in zip(chunk, det(frames), strict=True):
+            out[p] = [[float(v) for v in row[:5]] for row in d]
+        if k % 800 == 0:
+            log.info("detector: %d/%d images", k, len(images))
+    CACHE.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps(out))
+    return out
+
+
+def matched_detections(rows: Rows, data_dir: str | Path, weights: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """Each ground-truth row's best detection in its image by IoU (one detection per UGV, greedy by IoU);
+    rows with no detection at IoU >= 0.5 are marked unmatched (counted as `missed`, never dropped silently)."""
+    images = sorted(set(rows.image.tolist()))
+    dets = detect_images(data_dir, images, weights)
+    xyxy = rows.xyxy.copy()
+    matched = np.zeros(len(rows), bool)
+    for image in images:
+        idx = np.flatnonzero(rows.image == image)
+        d = np.asarray(dets.get(image, []), float).reshape(-1, 5)
+        if not len(d):
+            continue
+        iou = iou_matrix(rows.xyxy[idx], d[:, :4])
+        while True:
+            r, c = np.unravel_index(np.argmax(iou), iou.shape)
+            if iou[r, c] < MATCH_IOU:
+                break
+            xyxy[idx[r]] = d[c, :4]
+            matched[idx[r]] = True
+            iou[r, :], iou[:, c] = -1, -1
+    return xyxy, matched

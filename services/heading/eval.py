@@ -1,0 +1,126 @@
+"""`uavugv eval heading`: the paper's Table II for a checkpoint, with the geometric baseline beside it.
+
+Prints one JSON object: per evaluated split (`val`, `test` or `all`) the network's mse_deg2 / mae_deg /
+rmse_deg / max_abs_deg / n, the baseline's under `baseline`, the rows left out (`occluded`, `cut_off`) and, with
+detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`). It also draws the paper's
+two figures for the first split: absolute error across the set, and predicted against true.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.heading.baseline import baseline_heading_deg, camera_for_dataset
+from services.heading.dataset import load_rows
+from services.heading.model import Predictor
+from services.heading.train import add_common_args, boxes_for, features_for, metrics
+
+SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
+log = logging.getLogger("heading.eval")
+
+
+def evaluate(
+    data: str,
+    predictor: Predictor,
+    splits: list[str],
+    boxes: str = "truth",
+    detector_weights: str | None = None,
+    fov_deg: float = 60.0,
+    pitch_deg: float = 20.0,
+    plots: Path | None = None,
+) -> dict[str, Any]:
+    rows = load_rows(data)
+    camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
+    xyxy, matched = boxes_for(rows, data, boxes, detector_weights)
+    x = features_for(rows, predictor.model, camera, xyxy)
+    report: dict[str, Any] = {
+        "data": data,
+        "boxes": boxes,
+        "features": predictor.model.features,
+        "members": predictor.members,
+    }
+    for split in splits:
+        in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
+        keep = in_split & rows.clean & matched
+        mean, std = predictor.predict(x[keep])
+        true = rows.heading_deg[keep]
+        entry: dict[str, Any] = metrics(mean, true)
+        entry["baseline"] = metrics(baseline_heading_deg(xyxy[keep], camera), true)
+        entry["occluded"] = int((in_split & rows.occluded).sum())
+        entry["cut_off"] = int((in_split & rows.cut_off & ~rows.occluded).sum())
+        entry["missed"] = int((in_split & rows.clean & ~matched).sum())
+        if predictor.members > 1:
+            err = np.abs(mean - true)
+            entry["mean_std_deg"] = float(std.mean()) if std.size else float("nan")
+            entry["within_2std"] = float(np.mean(err <= 2 * std)) if std.size else float("nan")
+        report[split] = entry
+        if plots is not None and split == splits[0]:
+            report["plots"] = draw(plots, split, mean, true)
+    return report
+
+
+def draw(out: Path, split: str, pred: np.ndarray, true: np.ndarray) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    err = np.abs(pred - true)
+    paths = [out / f"abs_error_{split}.png", out / f"scatter_{split}.png"]
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    ax.plot(err, lw=0.8)
+    if err.size:
+        ax.axhline(err.max(), ls="--", c="r", lw=0.8, label=f"max {err.max():.2f}°")
+        ax.legend()
+    ax.set(xlabel=f"{split} sample", ylabel="|error| (°)", title="Absolute heading error")
+    fig.tight_layout()
+    fig.savefig(paths[0], dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.scatter(true, pred, s=4)
+    if true.size:
+        lo, hi = float(min(true.min(), pred.min())), float(max(true.max(), pred.max()))
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+    ax.set(xlabel="true heading (°)", ylabel="predicted heading (°)", title="Predicted vs true")
+    fig.tight_layout()
+    fig.savefig(paths[1], dpi=120)
+    plt.close(fig)
+    return [str(p) for p in paths]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="uavugv eval heading", description=__doc__)
+    add_common_args(p)
+    p.add_argument("--weights", default=None, help=f"checkpoint (default: the shipped {SHIPPED.name})")
+    p.add_argument("--split", choices=["test", "val", "all", "val+test"], default="val+test")
+    p.add_argument("--plots", default="runs/heading_eval", help="folder for the PNGs ('' for none)")
+    p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level="WARNING")
+    predictor = Predictor.load(args.weights or SHIPPED)
+    splits = ["val", "test"] if args.split == "val+test" else [args.split]
+    report = evaluate(
+        args.data,
+        predictor,
+        splits,
+        args.boxes or "truth",
+        args.detector_weights,
+        args.fov_deg,
+        args.pitch_deg,
+        Path(args.plots) if args.plots else None,
+    )
+    report["weights"] = str(args.weights or SHIPPED)
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

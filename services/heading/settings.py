@@ -1,0 +1,36 @@
+"""Heading service settings: the model, the tracker, the smoothing filter and the staleness rule."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from msgspec import Meta
+
+from services.runtime.settings import NodeSettings
+
+Prob = Annotated[float, Meta(ge=0.0, le=1.0)]
+
+
+class HeadingSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
+    weights: str | None = None  # a heading checkpoint (JSON); default: services/heading/weights/heading.json
+    stale_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 0.5  # no detections for this long → invalid output
+    tick_hz: Annotated[float, Meta(gt=0.0, le=200.0)] = 10.0  # invalid estimates keep going out at this rate
+    duration_s: Annotated[float, Meta(gt=0.0, le=1e6)] | None = None  # run this long, then exit
+    max_frames: Annotated[int, Meta(ge=1)] | None = None  # exit after this many detection messages
+    # Smoothing: alpha-beta (no standing lag on a steady turn), ema, or none. Measured lag goes in the status.
+    smoothing: Literal["alpha_beta", "ema", "none"] = "alpha_beta"
+    alpha: Annotated[float, Meta(gt=0.0, le=1.0)] = 0.5
+    beta: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.1
+    nominal_rate_hz: Annotated[float, Meta(gt=0.0, le=1000.0)] = 30.0  # for the lag measurement
+    # Tracker (ByteTrack-style thresholds).
+    track_high: Prob = 0.5
+    track_low: Prob = 0.1
+    track_new: Prob = 0.6
+    track_match_iou: Prob = 0.2
+    track_max_missed: Annotated[int, Meta(ge=0, le=10000)] = 30
+    track_min_hits: Annotated[int, Meta(ge=1, le=100)] = 2
+    # The camera, needed only by models with calibrated features (`geo`); the sim's C1 by default.
+    fov_deg: Annotated[float, Meta(gt=1.0, lt=179.0)] = 60.0
+    pitch_deg: Annotated[float, Meta(ge=-90.0, le=90.0)] = 20.0
+    camera_height_m: Annotated[float, Meta(ge=0.0, le=1000.0)] = 1.5
+    mount_x_m: Annotated[float, Meta(ge=-10.0, le=10.0)] = 0.3
