@@ -1,0 +1,135 @@
+"""Per-body visible boxes from the segmentation mask, with occlusion and cut-off flags.
+
+A box is the exact extent of the body's visible pixels (x2/y2 exclusive). A UGV's box includes its pad. Occlusion
+is measured, not guessed: when another body nearer to the camera overlaps a UGV's projected extent, the world
+re-renders a segmentation-only pass with everything else moved away, and `visible_frac` is visible pixels over the
+pixels it would cover unoccluded (1.0 when nothing can hide it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pybullet as pb
+from numpy.typing import NDArray
+
+from services.sim.bodies import HUSKY_HALF_M, HUSKY_TOP_M, box_corners
+from services.sim.geometry import project
+
+if TYPE_CHECKING:
+    from services.sim.world import Camera, World
+
+
+@dataclass(frozen=True)
+class VisibleBox:
+    name: str  # "ugv0", "pad0", "obstacle1", "plate0"
+    kind: str  # "ugv" | "pad" | "obstacle" | "plate"
+    x1: int
+    y1: int
+    x2: int
+    y2: int
+    pixels: int
+    visible_frac: float = 1.0
+    cut_off: bool = False  # touches the image border: part of the body is outside the view
+    occluded: bool = False  # visible_frac below the world's occlusion threshold
+
+    @property
+    def flagged(self) -> bool:
+        """Heavily occluded or cut off: left out of the heading tables, still labelled for the detector."""
+        return self.occluded or self.cut_off
+
+    @property
+    def xyxy(self) -> tuple[int, int, int, int]:
+        return self.x1, self.y1, self.x2, self.y2
+
+
+def _per_uid(seg: NDArray[np.int32], floor_max: int) -> dict[int, tuple[int, int, int, int, int]]:
+    """uid -> (x1, y1, x2, y2, pixels) for every non-floor body in the mask."""
+    ys, xs = np.nonzero(seg > floor_max)
+    if ys.size == 0:
+        return {}
+    ids = seg[ys, xs]
+    order = np.argsort(ids, kind="stable")
+    ids, ys, xs = ids[order], ys[order], xs[order]
+    uniq, start, counts = np.unique(ids, return_index=True, return_counts=True)
+    out = {}
+    for uid, s, n in zip(uniq.tolist(), start.tolist(), counts.tolist(), strict=True):
+        sy, sx = ys[s : s + n], xs[s : s + n]
+        out[uid] = (int(sx.min()), int(sy.min()), int(sx.max()) + 1, int(sy.max()) + 1, int(n))
+    return out
+
+
+def _union(stats: list[tuple[int, int, int, int, int]]) -> tuple[int, int, int, int, int]:
+    return (
+        min(s[0] for s in stats),
+        min(s[1] for s in stats),
+        max(s[2] for s in stats),
+        max(s[3] for s in stats),
+        sum(s[4] for s in stats),
+    )
+
+
+def _extent(world: World, uid: int) -> NDArray[np.float64]:
+    """World-frame corners of a body's extent (a Husky's from its pose, others from pybullet's AABB)."""
+    pos, orn = pb.getBasePositionAndOrientation(uid, physicsClientId=world.client)
+    if world.kinds.get(uid) == "ugv":
+        from services.sim.geometry import quaternion_yaw
+
+        return box_corners(pos[0], pos[1], quaternion_yaw(orn), HUSKY_HALF_M, 0.0, HUSKY_TOP_M + 0.01)
+    lo, hi = pb.getAABB(uid, -1, physicsClientId=world.client)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def _rect(world: World, camera: Camera, uid: int, pose: Any) -> tuple[float, float, float, float, float]:
+    """Projected extent (u1, v1, u2, v2) and distance from the camera; the whole plane when behind it."""
+    pts = _extent(world, uid)
+    uv = project(pts, pose, world.camera_config(camera))
+    dist = float(np.linalg.norm(pts.mean(axis=0) - pose.eye))
+    if np.isnan(uv).any():
+        return -1e9, -1e9, 1e9, 1e9, dist
+    return float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()), dist
+
+
+def _may_be_occluded(world: World, camera: Camera, uids: list[int], pose: Any) -> bool:
+    mine = [_rect(world, camera, u, pose) for u in uids[:1]][0]
+    for other in world.movable():
+        if other in uids or world.kinds.get(other) == "plate":
+            continue
+        r = _rect(world, camera, other, pose)
+        overlap = r[0] < mine[2] and mine[0] < r[2] and r[1] < mine[3] and mine[1] < r[3]
+        if overlap and r[4] < mine[4] + 1.0:
+            return True
+    return False
+
+
+def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[VisibleBox]:
+    h, w = seg.shape
+    stats = _per_uid(seg, world._floor_max)
+    pose = world.camera_pose(camera)
+    thr = world.config.occlusion_threshold
+    scale = 0.5 if w > 320 else 1.0
+
+    def make(name: str, kind: str, uids: list[int], frac: float = 1.0) -> VisibleBox:
+        x1, y1, x2, y2, n = _union([stats[u] for u in uids if u in stats])
+        cut = x1 <= 0 or y1 <= 0 or x2 >= w or y2 >= h
+        return VisibleBox(name, kind, x1, y1, x2, y2, n, frac, cut, frac < thr)
+
+    out: list[VisibleBox] = []
+    for i, (u, p) in enumerate(world.active_ugvs()):
+        if u not in stats and p not in stats:
+            continue
+        frac = 1.0
+        if _may_be_occluded(world, camera, [u, p], pose):
+            visible = sum(stats[k][4] for k in (u, p) if k in stats)
+            full = world.isolated_pixels(camera, [u, p], scale)
+            frac = min(1.0, visible / full) if full > 0 else 1.0
+        out.append(make(f"ugv{i}", "ugv", [u, p], frac))
+        if p in stats:
+            out.append(make(f"pad{i}", "pad", [p]))
+    for uid in world.movable():
+        kind = world.kinds[uid]
+        if kind in ("obstacle", "plate") and uid in stats:
+            out.append(make(world.names[uid], kind, [uid]))
+    return out

@@ -1,0 +1,122 @@
+"""Sampling a concrete Scene from a WorldConfig's ranges, with one numpy Generator (so a seed fixes the scene)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.sim.config import Lighting, Obstacle, Scene, Trajectory, WorldConfig
+from services.sim.geometry import focal_px, ground_distance_range
+from services.sim.trajectory import sample as sample_trajectory
+
+N_FLOORS = 12
+MIN_GAP_M = 1.4  # between UGV starts, and between a UGV start and an obstacle
+
+
+def view_origin(cfg: WorldConfig, uav: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    x, y, _, yaw = uav
+    mx = cfg.c1.mount_xyz[0]
+    return x + mx * math.cos(yaw), y + mx * math.sin(yaw), yaw
+
+
+def view_distances(cfg: WorldConfig, height_m: float, pitch_deg: float) -> tuple[float, float]:
+    near, far = ground_distance_range(height_m, pitch_deg, cfg.c1.fov_deg, cfg.ugv_distance_m[1])
+    lo = max(cfg.ugv_distance_m[0], near + 0.3)
+    hi = max(lo + 0.5, min(cfg.ugv_distance_m[1], far))
+    return lo, hi
+
+
+def half_hfov(cfg: WorldConfig) -> float:
+    return math.atan((cfg.c1.width / 2.0) / focal_px(cfg.c1))
+
+
+def sample_uav(cfg: WorldConfig, rng: np.random.Generator) -> tuple[tuple[float, float, float, float], float]:
+    if cfg.uav_pose == "fixed":
+        x, y, z, yaw_deg = cfg.uav_start
+        return (x, y, z, math.radians(yaw_deg)), cfg.c1.pitch_deg
+    uav = (
+        float(rng.uniform(-3, 3)),
+        float(rng.uniform(-3, 3)),
+        float(rng.uniform(*cfg.uav_height_m)),
+        float(rng.uniform(-math.pi, math.pi)),
+    )
+    return uav, float(rng.uniform(*cfg.c1_pitch_deg))
+
+
+def _far_enough(x: float, y: float, others: list[tuple[float, float]], gap: float) -> bool:
+    return all(math.hypot(x - ox, y - oy) >= gap for ox, oy in others)
+
+
+def sample_ugvs(
+    cfg: WorldConfig, rng: np.random.Generator, uav: tuple[float, float, float, float], pitch_deg: float, count: int
+) -> tuple[Trajectory, ...]:
+    origin = view_origin(cfg, uav)
+    dist = view_distances(cfg, uav[2], pitch_deg)
+    out: list[Trajectory] = []
+    for _ in range(count):
+        for _try in range(30):
+            kind = cfg.trajectories[int(rng.integers(len(cfg.trajectories)))]
+            tr = sample_trajectory(rng, kind, origin, half_hfov(cfg), dist, cfg.ugv_speed_mps)
+            if _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M):
+                break
+        out.append(tr)
+    return tuple(out)
+
+
+def sample_obstacles(
+    cfg: WorldConfig,
+    rng: np.random.Generator,
+    uav: tuple[float, float, float, float],
+    pitch_deg: float,
+    count: int,
+    keep_clear: list[tuple[float, float]],
+) -> tuple[Obstacle, ...]:
+    ox, oy, oyaw = view_origin(cfg, uav)
+    lo, hi = view_distances(cfg, uav[2], pitch_deg)
+    out: list[Obstacle] = []
+    for _ in range(count):
+        for _try in range(30):
+            d = float(rng.uniform(lo + 0.5, hi + 1.0))
+            b = float(rng.uniform(-1.1, 1.1)) * half_hfov(cfg)
+            x, y = ox + d * math.cos(oyaw + b), oy + d * math.sin(oyaw + b)
+            if _far_enough(x, y, keep_clear + [(o.x, o.y) for o in out], MIN_GAP_M):
+                break
+        grey = float(rng.uniform(0.15, 0.9))
+        if rng.random() < 0.5:
+            size = (float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.4)))
+            out.append(Obstacle(kind="box", x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi)), size=size, grey=grey))
+        else:
+            r = float(rng.uniform(0.08, 0.3))
+            out.append(Obstacle(kind="pillar", x=x, y=y, size=(r, r, float(rng.uniform(1.0, 2.5))), grey=grey))
+    return tuple(out)
+
+
+def sample_lighting(cfg: WorldConfig, rng: np.random.Generator) -> Lighting:
+    g = cfg.light_gradient
+    az, el = float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(0.6, 1.4))
+    return Lighting(
+        gain=float(rng.uniform(*cfg.light_gain)),
+        gradient=(float(rng.uniform(-g, g)), float(rng.uniform(-g, g))),
+        gamma=float(rng.uniform(0.85, 1.15)),
+        noise_sigma=float(rng.uniform(*cfg.noise_sigma)),
+        light_dir=(math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)),
+    )
+
+
+def sample_scene(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> Scene:
+    uav, pitch = sample_uav(cfg, rng)
+    n_ugv = int(rng.integers(cfg.ugv_count[0], cfg.ugv_count[1] + 1))
+    ugvs = sample_ugvs(cfg, rng, uav, pitch, min(n_ugv, cfg.max_ugvs))
+    n_obs = int(rng.integers(cfg.obstacle_count[0], cfg.obstacle_count[1] + 1))
+    obstacles = sample_obstacles(cfg, rng, uav, pitch, min(n_obs, cfg.max_obstacles), [(t.x, t.y) for t in ugvs])
+    return Scene(
+        seed=seed,
+        uav=uav,
+        c1_pitch_deg=pitch,
+        ugvs=ugvs,
+        obstacles=obstacles,
+        floor=int(rng.integers(N_FLOORS)) if cfg.floor_textures else -1,
+        floor_grey=float(rng.uniform(0.75, 1.0)),
+        lighting=sample_lighting(cfg, rng),
+    )
