@@ -11,6 +11,14 @@ from conftest import free_port, uavugv
 
 from services.launcher.demo import status_line, synthetic_clip
 
+LIGHT_PROFILES = """
+[services.camera]
+source = "camera"
+[services.gateway]
+[profiles]
+all = ["camera", "gateway"]
+"""
+
 
 def test_synthetic_clip_is_readable(tmp_path: Path) -> None:
     path = synthetic_clip(tmp_path / "clip.avi", frames=12, width=64, height=48)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -209,3 +210,28 @@ def test_backoff_doubles_and_clean_exits_are_not_restarted(tmp_path: Path) -> No
     assert (done.final, bad.final) == ("finished", "bad settings")
     sup.stop()
     assert sup.running() == []
+
+
+def test_a_taken_router_port_is_refused(tmp_path: Path) -> None:
+    profiles, _ = _setup(tmp_path)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = uavugv(
+            "up",
+            "--profiles",
+            str(profiles),
+            "--profile",
+            "ground",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--gateway-port",
+            str(free_port()),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+        out = proc.communicate(timeout=30)[0].decode()
+    assert proc.returncode == 1
+    assert f"already in use: tcp/127.0.0.1:{port}" in out
+    assert "started" not in out  # nothing was launched

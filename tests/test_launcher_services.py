@@ -1,7 +1,8 @@
 """Every service that exists starts, shows up, and exits 0 within 2 s of SIGTERM.
 
 Services are found by scanning services/*/main.py, so a new service is covered the day it lands; one that needs
-arguments to start gets them from ARGS below.
+arguments to start gets them from ARGS below. All of them start at once (imports dominate, and they overlap),
+then each test stops its own.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
@@ -23,6 +24,7 @@ from services.runtime.transport import open_session
 NOT_SERVICES = {"launcher", "tools", "common", "runtime"}  # packages with a main.py that are commands, not services
 SERVICES = sorted(p.parent.name for p in (ROOT / "services").glob("*/main.py") if p.parent.name not in NOT_SERVICES)
 SIGTERM_DEADLINE_S = 2.0
+START_TIMEOUT_S = 60.0
 
 
 def _camera_args(tmp: Path) -> list[str]:
@@ -38,49 +40,77 @@ ARGS: dict[str, Callable[[Path], list[str]]] = {
 }
 
 
+class Fleet:
+    """One router, every service started against it, and who has shown its liveliness token."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.port = free_port()
+        self.router = f"tcp/127.0.0.1:{self.port}"
+        self.alive: set[str] = set()
+        self._lock = threading.Lock()
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.procs["_router"] = uavugv(
+            "router", "--listen", self.router, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        wait_until(lambda: _port_open(self.port), 15, "the router to listen")
+        self.session = open_session(NodeSettings(connect=[self.router]).zenoh())
+        self.sub = self.session.liveliness().declare_subscriber("uavugv/*/*/alive", self._on_token, history=True)
+        for name in SERVICES:
+            if name == "router":
+                port = free_port()
+                self.router_port = port
+                cmd = ["router", "--listen", f"tcp/127.0.0.1:{port}"]
+            else:
+                (tmp / name).mkdir()
+                extra = ARGS[name](tmp / name) if name in ARGS else []
+                cmd = ["run", name, "--connect", self.router, *extra]
+            self.procs[name] = uavugv(*cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+    def _on_token(self, sample: object) -> None:
+        service = str(sample.key_expr).split("/")[2]  # type: ignore[attr-defined]
+        with self._lock:
+            self.alive.add(service)
+
+    def ready(self, name: str) -> bool:
+        if name == "router":
+            return _port_open(self.router_port)
+        with self._lock:
+            return name in self.alive
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+        for proc in reversed(self.procs.values()):
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            if proc.stdout:
+                proc.stdout.close()
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
+    f = Fleet(tmp_path_factory.mktemp("services"))
+    try:
+        yield f
+    finally:
+        f.close()
+
+
 def test_services_are_discovered() -> None:
     assert {"camera", "gateway", "router"} <= set(SERVICES)
 
 
-def _wait_alive(router: str, service: str, proc: subprocess.Popen[bytes], timeout: float) -> None:
-    seen = threading.Event()
-    with open_session(NodeSettings(connect=[router]).zenoh()) as session:
-        sub = session.liveliness().declare_subscriber(f"uavugv/*/{service}/alive", lambda s: seen.set(), history=True)
-        try:
-            wait_until(lambda: seen.is_set() or proc.poll() is not None, timeout, f"{service}'s liveliness token")
-        finally:
-            sub.undeclare()
-    if not seen.is_set():
+@pytest.mark.parametrize("service", SERVICES)
+def test_service_exits_0_on_sigterm(service: str, fleet: Fleet) -> None:
+    proc = fleet.procs[service]
+    wait_until(lambda: fleet.ready(service) or proc.poll() is not None, START_TIMEOUT_S, f"{service} to come up")
+    if not fleet.ready(service):
         out = proc.stdout.read().decode() if proc.stdout else ""
         pytest.fail(f"{service} exited {proc.returncode} before coming up:\n{out[-3000:]}")
-
-
-def _wait_alive_port(port: int, proc: subprocess.Popen[bytes]) -> None:
-    wait_until(lambda: _port_open(port) or proc.poll() is not None, 15, "the router to listen")
-    assert proc.poll() is None, "router exited before listening"
-
-
-@pytest.mark.parametrize("service", SERVICES)
-def test_service_exits_0_on_sigterm(service: str, router: str, tmp_path: Path) -> None:
-    extra = ARGS[service](tmp_path) if service in ARGS else []
-    if service == "router":
-        port = free_port()
-        proc = uavugv("router", "--listen", f"tcp/127.0.0.1:{port}", stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        ready: Callable[[], None] = lambda: _wait_alive_port(port, proc)  # noqa: E731
-    else:
-        proc = uavugv("run", service, "--connect", router, *extra, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        ready = lambda: _wait_alive(router, service, proc, 60)  # noqa: E731
+    proc.send_signal(signal.SIGTERM)
     try:
-        ready()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            code = proc.wait(SIGTERM_DEADLINE_S)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"{service} still running {SIGTERM_DEADLINE_S} s after SIGTERM")
-        assert code == 0, proc.stdout.read().decode()[-3000:] if proc.stdout else ""
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stdout:
-            proc.stdout.close()
+        code = proc.wait(SIGTERM_DEADLINE_S)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{service} still running {SIGTERM_DEADLINE_S} s after SIGTERM")
+    assert code == 0, proc.stdout.read().decode()[-3000:] if proc.stdout else ""

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from services.launcher.main import DEFAULT_LISTEN, Launcher, UpOptions, install_stop_signals
-from services.launcher.profiles import ROOT, SOURCES
+from services.launcher.profiles import PROFILES_FILE, ROOT, SOURCES
 
 log = logging.getLogger("demo")
 DEFAULT_SOURCE = "camera"
@@ -103,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gateway-port", type=int, default=8080)
     p.add_argument("--listen", default=DEFAULT_LISTEN, help="router endpoint")
     p.add_argument("--vehicle", default="uav1")
+    p.add_argument("--profiles", type=Path, default=PROFILES_FILE, help="profiles file (its `all` profile runs)")
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     logging.getLogger("launcher").setLevel("INFO")
@@ -119,33 +120,46 @@ def main(argv: list[str] | None = None) -> int:
         gateway_port=args.gateway_port,
         service_args=extra,
         service_log_level="warning",
+        profiles_file=args.profiles,
     )
     launcher = Launcher(opts)
     stop = threading.Event()
     install_stop_signals(stop)
     url = launcher.gateway_url or f"http://127.0.0.1:{args.gateway_port}"
     print(f"gateway: {url}  (GET /health, /topics)   Ctrl-C to stop", flush=True)
-    tty = sys.stdout.isatty()
     started = time.monotonic()
-    health: dict[str, Any] | None = None
+    rc, health = 0, None
     try:
         if launcher.start(stop):
-            next_line = time.monotonic()
-            while not stop.wait(0.1):
-                launcher.poll()
-                now = time.monotonic()
-                if args.duration and now - started >= args.duration:
-                    break
-                if now >= next_line:
-                    health = fetch_health(url) or health
-                    line = status_line(now - started, health)
-                    print(f"\r{line:<110}" if tty else line, end="" if tty else "\n", flush=True)
-                    next_line = now + (1.0 if tty else 5.0)
+            health = _watch(launcher, stop, url, started, args.duration)
+        elif not stop.is_set():
+            rc = 1
     finally:
         elapsed = time.monotonic() - started
         health = fetch_health(url) or health
-        if tty:
-            print()
         launcher.stop()
         print("\n".join(summary(launcher, health, elapsed)), flush=True)
-    return 0
+    return rc
+
+
+def _watch(
+    launcher: Launcher, stop: threading.Event, url: str, started: float, duration_s: float
+) -> dict[str, Any] | None:
+    """Supervise until stopped or `duration_s` (0: no limit), printing the status line; the last /health."""
+    tty = sys.stdout.isatty()
+    health: dict[str, Any] | None = None
+    next_line = time.monotonic()
+    while not stop.wait(0.1):
+        launcher.poll()
+        now = time.monotonic()
+        if duration_s and now - started >= duration_s:
+            break
+        if now >= next_line:
+            health = fetch_health(url) or health
+            line = status_line(now - started, health)
+            # On a terminal the line rewrites itself; in a log, one line every few seconds.
+            print(f"\r{line:<110}" if tty else line, end="" if tty else "\n", flush=True)
+            next_line = now + (1.0 if tty else 5.0)
+    if tty:
+        print()
+    return health

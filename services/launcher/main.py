@@ -153,6 +153,13 @@ class Launcher:
 
     def start(self, stop: threading.Event) -> bool:
         """Start the router, wait for it, then every service. False when stopped or the router never came up."""
+        busy = [ep for ep in [self.router_endpoint] if _tcp_open(ep)]
+        if self.gateway_url:
+            busy += [self.gateway_url] if _tcp_open(f"tcp/127.0.0.1:{self.opts.gateway_port}") else []
+        if busy:
+            # Another router there would silently take our services; a taken gateway port would crash-loop.
+            log.error("already in use: %s (another `uavugv up`?); choose --listen / --gateway-port", ", ".join(busy))
+            return False
         self.sup.start(self.router)
         deadline = time.monotonic() + ROUTER_START_TIMEOUT_S
         while not _tcp_open(self.router_endpoint):
