@@ -1,0 +1,163 @@
+"""Heading features, network, training, checkpoint, baseline and evaluation, on the fast box-only fixture."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.heading.baseline import Camera, baseline_heading_deg
+from services.heading.features import Normaliser, box_features
+from services.heading.model import PRESETS, ModelConfig, Predictor, TrainConfig
+from services.heading.synth import box_of, generate, ugv_corners, write
+from services.heading.train import fit
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_paper_features_by_hand() -> None:
+    # Box (100, 200)-(300, 300) in a 640x640 image: cx = 400/1280, cy = 500/1280, A = 200*100/640², α = h/w.
+    f = box_features(np.array([[100.0, 200.0, 300.0, 300.0]]), 640, 640, "paper")
+    assert f.shape == (1, 4)
+    np.testing.assert_allclose(f[0], [0.3125, 0.390625, 20000 / 409600, 0.5], rtol=1e-6)
+
+
+def test_box_features_by_hand_non_square() -> None:
+    f = box_features(np.array([[64.0, 48.0, 128.0, 144.0]]), 640, 480, "box")
+    # cx, cy, A, α, x1, y1, x2, y2, w, h — x over the width, y over the height
+    expected = [96 / 640, 96 / 480, 64 * 96 / (640 * 480), 96 / 64, 0.1, 0.1, 0.2, 0.3, 0.1, 0.2]
+    np.testing.assert_allclose(f[0], expected, rtol=1e-6)
+
+
+def test_geo_features_need_a_camera() -> None:
+    with pytest.raises(ValueError, match="intrinsics"):
+        box_features(np.array([[1.0, 2.0, 3.0, 4.0]]), 640, 640, "geo")
+    cam = Camera.from_fov(640, 640)
+    f = box_features(np.array([[300.0, 300.0, 340.0, 340.0]]), 640, 640, "geo", cam)
+    assert f.shape == (1, 15) and abs(f[0, 10]) < 1e-6  # a centred box has zero bearing
+
+
+def test_camera_projection_and_bearing_agree() -> None:
+    cam = Camera.from_fov(640, 640, 60.0, 20.0, 1.5, mount_x_m=0.0)
+    for bearing in (-25.0, 0.0, 12.0):
+        p = np.array([[5 * math.cos(math.radians(bearing)), 5 * math.sin(math.radians(bearing)), 0.2]])
+        u, v = cam.project(p)[0]
+        assert (u < 320) == (bearing > 0) or bearing == 0  # REP-103: left of centre is positive
+        assert cam.ground_bearing_deg(np.array([u]), np.array([v]))[0] == pytest.approx(bearing, abs=1e-6)
+
+
+def test_baseline_error_is_small_far_and_larger_near() -> None:
+    cam = Camera.from_fov(640, 640)
+    far = box_of(cam, ugv_corners(8.0, 1.0, 0.7))
+    near = box_of(cam, ugv_corners(1.8, 0.3, 0.7))
+    assert far is not None and near is not None
+    truth_far, truth_near = math.degrees(math.atan2(1.0, 8.0)), math.degrees(math.atan2(0.3, 1.8))
+    err_far = abs(baseline_heading_deg(np.array(far), cam)[0] - truth_far)
+    err_near = abs(baseline_heading_deg(np.array(near), cam)[0] - truth_near)
+    assert err_far < 0.5 and err_near > err_far
+
+
+def test_paper_preset_is_the_paper() -> None:
+    p = PRESETS["paper"]
+    assert (p.model.features, p.model.hidden, p.model.standardise) == ("paper", (64, 32), False)
+    assert (p.train.epochs, p.train.lr, p.train.batch, p.train.schedule) == (100, 1e-3, 32, "constant")
+
+
+def _xy(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rows = generate(n, seed)
+    xyxy = np.array([[r["x1"], r["y1"], r["x2"], r["y2"]] for r in rows], float)
+    y = np.array([r["rel_heading_deg"] for r in rows], float)
+    return box_features(xyxy, 640, 640, "paper"), y
+
+
+def test_ann_overfits_a_small_set() -> None:
+    x, y = _xy(32, 1)
+    pred = fit(x, y, ModelConfig("paper", (64, 32), True), TrainConfig(epochs=400, lr=3e-3, batch=32))
+    err = np.abs(pred.predict(x)[0] - y)
+    assert y.std() > 5.0 and err.mean() < 0.1 * y.std()
+
+
+def test_seeded_training_is_deterministic_and_members_are_independent() -> None:
+    x, y = _xy(200, 2)
+    cfg, tc = ModelConfig("paper", (16,), True), TrainConfig(epochs=3, seed=7)
+    a, b = fit(x, y, cfg, tc), fit(x, y, cfg, tc)
+    np.testing.assert_array_equal(a.predict(x)[0], b.predict(x)[0])
+    c = fit(x, y, cfg, TrainConfig(epochs=3, seed=8))
+    assert not np.allclose(a.predict(x)[0], c.predict(x)[0])
+    # Member k of a batched run with seeds [7, 8] follows the same init and batch order as a lone run of seed 7/8.
+    both = fit(x, y, cfg, tc, seeds=[7, 8])
+    np.testing.assert_allclose(both.member(0).predict(x)[0], a.predict(x)[0], atol=1e-3)
+    np.testing.assert_allclose(both.member(1).predict(x)[0], c.predict(x)[0], atol=1e-3)
+
+
+def test_checkpoint_round_trip(tmp_path: Path) -> None:
+    x, y = _xy(64, 3)
+    pred = fit(x, y, ModelConfig("paper", (8, 4), True), TrainConfig(epochs=2), members=3)
+    pred.metrics = {"test": {"mae_deg": 1.0}}
+    path = pred.save(tmp_path / "h.json")
+    back = Predictor.load(path)
+    assert back.members == 3 and back.model == pred.model and back.metrics == pred.metrics
+    np.testing.assert_allclose(back.predict(x)[0], pred.predict(x)[0], rtol=1e-6)
+    assert (back.predict(x)[1] > 0).all()  # three members disagree a little: an uncertainty
+
+
+def test_normaliser_round_trip() -> None:
+    x = np.array([[1.0, 10.0], [3.0, 30.0]], np.float32)
+    n = Normaliser.fit(x, np.array([-5.0, 5.0]))
+    np.testing.assert_allclose(n.x(x).mean(axis=0), 0, atol=1e-6)
+    assert Normaliser.from_dict(n.to_dict()).y_inverse(n.y(np.array([2.0])))[0] == pytest.approx(2.0)
+
+
+def _cli(*args: str) -> str:
+    out = subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=120, check=True
+    )
+    return out.stdout
+
+
+def test_train_then_eval_prints_every_key(tmp_path: Path) -> None:
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "data", generate(300, 4, cam), cam, 60.0)
+    rows = (data / "frames.csv").read_text().splitlines()
+    rows[1] = rows[1][: rows[1].rfind(",")] + ",1"  # one occluded row: left out, counted
+    (data / "frames.csv").write_text("\n".join(rows) + "\n")
+    _cli("train", "heading", "--data", str(data), "--out", str(tmp_path / "run"), "--preset", "tiny")
+    out = _cli(
+        "eval",
+        "heading",
+        "--data",
+        str(data),
+        "--weights",
+        str(tmp_path / "run" / "heading.json"),
+        "--split",
+        "all",
+        "--json",
+        "--plots",
+        str(tmp_path / "plots"),
+    )
+    report = json.loads(out)
+    entry = report["all"]
+    for key in ("mse_deg2", "mae_deg", "rmse_deg", "max_abs_deg", "n", "occluded", "cut_off", "missed"):
+        assert key in entry, key
+    for key in ("mse_deg2", "mae_deg", "rmse_deg", "max_abs_deg", "n"):
+        assert key in entry["baseline"], key
+    assert entry["occluded"] == 1 and entry["missed"] == 0
+    assert entry["n"] == 300 - 1 - entry["cut_off"] and entry["baseline"]["n"] == entry["n"]
+    assert entry["rmse_deg"] == pytest.approx(math.sqrt(entry["mse_deg2"]))
+    assert all(Path(p).stat().st_size > 1000 for p in report["plots"])
+
+
+def test_shipped_weights_load_and_are_small() -> None:
+    path = ROOT / "services" / "heading" / "weights" / "heading.json"
+    if not path.exists():
+        pytest.skip("no shipped weights yet")
+    pred = Predictor.load(path)
+    assert path.stat().st_size < 2_000_000
+    assert pred.predict(
+        box_features(np.array([[300.0, 300.0, 340.0, 330.0]]), 640, 640, pred.model.features, Camera.from_fov(640, 640))
+    )[0].shape == (1,)

@@ -1,0 +1,107 @@
+"""The heading service: core contract without a network, then the real process over a real Zenoh router."""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+from pathlib import Path
+
+import numpy as np
+from conftest import uavugv, wait_until
+
+from schemas.messages import Box, Detections, Header, HeadingEstimate
+from services.heading.core import HeadingCore
+from services.heading.features import box_features
+from services.heading.model import ModelConfig, TrainConfig
+from services.heading.settings import HeadingSettings
+from services.heading.synth import generate
+from services.heading.train import fit
+from services.runtime import Node, NodeSettings
+
+
+def small_model(path: Path) -> Path:
+    rows = generate(400, 5)
+    xyxy = np.array([[r["x1"], r["y1"], r["x2"], r["y2"]] for r in rows], float)
+    y = np.array([r["rel_heading_deg"] for r in rows], float)
+    fit(box_features(xyxy, 640, 640, "paper"), y, ModelConfig("paper", (32, 16), True), TrainConfig(epochs=30)).save(
+        path
+    )
+    return path
+
+
+def detections(seq: int, boxes: list[list[float]], valid: bool = True) -> Detections:
+    return Detections(
+        header=Header(stamp_ns=1_000_000_000 + seq * 33_333_333, seq=seq, source="detector", valid=valid),
+        frame_seq=seq,
+        width=640,
+        height=640,
+        boxes=[Box(bbox_xyxy_px=(b[0], b[1], b[2], b[3]), confidence=0.9) for b in boxes],
+    )
+
+
+def test_core_tracks_predicts_and_goes_stale(tmp_path: Path) -> None:
+    core = HeadingCore.from_settings(HeadingSettings(weights=str(small_model(tmp_path / "h.json")), stale_age_s=0.5))
+    left, right = [100.0, 300.0, 200.0, 360.0], [440.0, 300.0, 540.0, 360.0]
+    outs = [core.update(detections(k, [left, right]), now_s=k * 0.033) for k in range(5)]
+    last = outs[-1]
+    assert last.valid and last.frame_seq == 4 and len(last.targets) == 2
+    by_x = sorted(last.targets, key=lambda t: t.bbox_xyxy_px[0])
+    assert by_x[0].heading_deg > 5 > -5 > by_x[1].heading_deg  # REP-103: the left UGV is at positive heading
+    assert {t.track_id for t in outs[1].targets} == {t.track_id for t in last.targets}
+    assert core.ann_ms_ema < 5.0
+    assert core.idle(0.2) is None
+    stale = core.idle(5.0)
+    assert stale is not None and not stale.valid and stale.targets == []
+    assert not core.update(detections(5, [left], valid=False), now_s=5.1).valid
+
+
+def test_service_over_zenoh(router: str, tmp_path: Path) -> None:
+    weights = small_model(tmp_path / "h.json")
+    proc = uavugv(
+        "run",
+        "heading",
+        "--connect",
+        router,
+        "--weights",
+        str(weights),
+        "--stale-age-s",
+        "0.3",
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    got: list[HeadingEstimate] = []
+    lock = threading.Lock()
+    try:
+        with Node("test", NodeSettings(connect=[router]), install_signals=False) as node:
+            inbox = node.subscribe("heading")
+            pub = node.publisher("detections", vehicle="uav1")
+            seq = {"n": 0}
+
+            def pump() -> bool:
+                k = seq["n"]
+                seq["n"] += 1
+                pub.put(detections(k, [[100.0 + k % 3, 300.0, 200.0 + k % 3, 360.0]]))  # left of centre
+                with lock:
+                    got.extend(m for _, m in inbox.drain())
+                    return any(m.header.valid and m.targets for m in got)
+
+            wait_until(pump, 30, "a valid heading estimate")
+            with lock:
+                first = next(m for m in got if m.header.valid and m.targets)
+            assert first.targets[0].heading_deg > 0 and first.targets[0].track_id >= 1
+
+            def invalid_after_silence() -> bool:
+                with lock:
+                    got.extend(m for _, m in inbox.drain())
+                    return any(not m.header.valid for m in got[got.index(first) :])
+
+            wait_until(invalid_after_silence, 10, "an invalid estimate once detections stop")
+    finally:
+        proc.terminate()
+        try:
+            rc = proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
+    assert rc == 0
