@@ -65,4 +65,6 @@ def test_status_line_names_each_service() -> None:
         },
     }
     assert status_line(3.0, health) == "[    3s] 1/2 alive | camera:running 30.0fps | gateway:down"
+    line = status_line(3.0, health, expected=("camera", "gateway", "detector"))
+    assert line == "[    3s] 1/3 alive | camera:running 30.0fps | gateway:down | detector:starting"
     assert "waiting for the gateway" in status_line(0.0, None)

@@ -59,16 +59,20 @@ def fetch_health(url: str) -> dict[str, Any] | None:
         return None
 
 
-def status_line(elapsed_s: float, health: dict[str, Any] | None) -> str:
+def status_line(elapsed_s: float, health: dict[str, Any] | None, expected: tuple[str, ...] = ()) -> str:
+    """One line: how many services are alive (of those seen and those launched), each one's state and FPS."""
     if health is None:
         return f"[{elapsed_s:5.0f}s] waiting for the gateway"
-    parts = [f"[{elapsed_s:5.0f}s] {health['alive']}/{len(health['services'])} alive"]
-    for name, svc in health["services"].items():
-        label = name.split("/", 1)[1]
+    services: dict[str, Any] = health["services"]
+    seen = {name.split("/", 1)[1] for name in services}
+    pending = [n for n in expected if n not in seen]
+    parts = [f"[{elapsed_s:5.0f}s] {health['alive']}/{len(services) + len(pending)} alive"]
+    for name, svc in services.items():
         state = (svc["state"] or "?") if svc["alive"] else "down"
         metrics = (svc["status"] or {}).get("metrics", {})
         fps = f" {metrics['fps']:.1f}fps" if "fps" in metrics else ""
-        parts.append(f"{label}:{state}{fps}")
+        parts.append(f"{name.split('/', 1)[1]}:{state}{fps}")
+    parts += [f"{n}:starting" for n in pending]
     return " | ".join(parts)
 
 
@@ -156,7 +160,8 @@ def _watch(
             break
         if now >= next_line:
             health = fetch_health(url) or health
-            line = status_line(now - started, health)
+            expected = tuple(c.name for c in launcher.sup.children if c.name != "router")
+            line = status_line(now - started, health, expected)
             # On a terminal the line rewrites itself; in a log, one line every few seconds.
             print(f"\r{line:<110}" if tty else line, end="" if tty else "\n", flush=True)
             next_line = now + (1.0 if tty else 5.0)
