@@ -44,19 +44,19 @@ services:
   heading:
     <<: *uavugv
     command: ["run", "heading", "--connect", "tcp/router:7447"]
-    profiles: ["ground", "ground-sim", "all", "all-sim"]
+    profiles: ["drone", "drone-sim", "all", "all-sim"]
     depends_on: [router]
 
   collision:
     <<: *uavugv
     command: ["run", "collision", "--connect", "tcp/router:7447"]
-    profiles: ["ground", "ground-sim", "all", "all-sim"]
+    profiles: ["drone", "drone-sim", "all", "all-sim"]
     depends_on: [router]
 
   landing:
     <<: *uavugv
     command: ["run", "landing", "--connect", "tcp/router:7447"]
-    profiles: ["ground", "ground-sim", "all", "all-sim"]
+    profiles: ["drone", "drone-sim", "all", "all-sim"]
     depends_on: [router]
 
   controller:
