@@ -123,3 +123,10 @@ def test_build_settings_is_pure(tmp_path: Path) -> None:
     environ: dict[str, Any] = {"UAVUGV_LABEL": "env"}
     s = build_settings(DemoSettings, "demo", {"rate_hz": "7"}, None, environ=environ)
     assert (s.rate_hz, s.label) == (7.0, "env")
+
+
+def test_one_file_for_every_service(tmp_path: Path) -> None:
+    cfg = _file(tmp_path, 'vehicle = "ugv1"\nrate_hz = 5.0\n[demo]\nrate_hz = 8.0\n[other]\nunrelated = 1\n')
+    s = load_settings(DemoSettings, "demo", ["--config", cfg])
+    assert (s.vehicle, s.rate_hz) == ("ugv1", 8.0)  # shared key kept, own table wins, other tables ignored
+    assert load_settings(DemoSettings, "camera", ["--config", cfg]).rate_hz == 5.0

@@ -132,6 +132,17 @@ def _explain(exc: msgspec.ValidationError) -> str:
     return text
 
 
+def _file_settings(cls: type[NodeSettings], service: str, data: dict[str, Any]) -> dict[str, Any]:
+    """One file can serve every service: top-level settings are shared, a `[service]` table overrides them for
+    that service, and the tables of other services are left to them."""
+    fields = {f.name for f in msgspec.structs.fields(cls)}
+    out = {k: v for k, v in data.items() if k in fields or not isinstance(v, dict)}
+    section = data.get(service)
+    if service not in fields and isinstance(section, dict):
+        out.update(section)
+    return out
+
+
 def build_settings(
     cls: type[S],
     service: str,
@@ -143,8 +154,7 @@ def build_settings(
     merged: dict[str, Any] = {}
     path = config_file or environ.get("UAVUGV_CONFIG")
     if path:
-        data = _read_file(path)
-        merged.update(data.get(service, data) if isinstance(data.get(service), dict) else data)
+        merged.update(_file_settings(cls, service, _read_file(path)))
     merged.update(_from_env(cls, service, environ))
     merged.update({k: v for k, v in cli.items() if v is not None})
     try:
