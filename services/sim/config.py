@@ -66,6 +66,7 @@ class WorldConfig(msgspec.Struct, frozen=True, kw_only=True):
     mocap_noise_deg: float = 0.0
     # Labels: a UGV with less than this share of its unoccluded pixels visible is flagged occluded.
     occlusion_threshold: float = 0.5
+    occlusion: Literal["hull", "render"] = "hull"  # how the unoccluded pixel count is found (labels.py)
     max_ugvs: int = 6  # bodies pre-loaded (the pool); ugv_count may not exceed it
     max_obstacles: int = 8
 

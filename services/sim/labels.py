@@ -1,9 +1,11 @@
 """Per-body visible boxes from the segmentation mask, with occlusion and cut-off flags.
 
 A box is the exact extent of the body's visible pixels (x2/y2 exclusive). A UGV's box includes its pad. Occlusion
-is measured, not guessed: when another body nearer to the camera overlaps a UGV's projected extent, the world
-re-renders a segmentation-only pass with everything else moved away, and `visible_frac` is visible pixels over the
-pixels it would cover unoccluded (1.0 when nothing can hide it).
+is checked only when a body nearer to the camera overlaps a UGV's projected extent; then `visible_frac` is visible
+pixels over the pixels it would cover unoccluded (1.0 when nothing can hide it). `occlusion="render"` measures the
+unoccluded count exactly with a second, small segmentation render with everything else moved away;
+`occlusion="hull"` (default: a render costs as much as the frame) counts the pixels of the UGV's projected box
+hull that show a nearer body — a slight over-estimate of what is hidden.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import cv2
 import numpy as np
 import pybullet as pb
 from numpy.typing import NDArray
@@ -92,16 +95,37 @@ def _rect(world: World, camera: Camera, uid: int, pose: Any) -> tuple[float, flo
     return float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()), dist
 
 
-def _may_be_occluded(world: World, camera: Camera, uids: list[int], pose: Any) -> bool:
-    mine = [_rect(world, camera, u, pose) for u in uids[:1]][0]
+def _nearer_overlapping(world: World, camera: Camera, uids: list[int], pose: Any) -> list[int]:
+    """Bodies nearer to the camera than the UGV whose projected extent overlaps the UGV's: what can hide it."""
+    mine = _rect(world, camera, uids[0], pose)
+    out = []
     for other in world.movable():
         if other in uids or world.kinds.get(other) == "plate":
             continue
         r = _rect(world, camera, other, pose)
         overlap = r[0] < mine[2] and mine[0] < r[2] and r[1] < mine[3] and mine[1] < r[3]
         if overlap and r[4] < mine[4] + 1.0:
-            return True
-    return False
+            out.append(other)
+    return out
+
+
+def _hull_hidden(
+    world: World, camera: Camera, uid: int, occluders: list[int], seg: NDArray[np.int32], pose: Any
+) -> int:
+    """Pixels of the UGV's projected hull (its box corners) that show a nearer body: the hidden part, without a
+    second render. Slightly over-counts (the hull is a little larger than the Husky's silhouette)."""
+    uv = project(_extent(world, uid), pose, world.camera_config(camera))
+    if np.isnan(uv).any():
+        return 0
+    h, w = seg.shape
+    x0, y0 = max(0, int(np.floor(uv[:, 0].min()))), max(0, int(np.floor(uv[:, 1].min())))
+    x1, y1 = min(w, int(np.ceil(uv[:, 0].max())) + 1), min(h, int(np.ceil(uv[:, 1].max())) + 1)
+    if x1 <= x0 or y1 <= y0:
+        return 0
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    hull = cv2.convexHull((uv - [x0, y0]).astype(np.float32)).round().astype(np.int32)
+    cv2.fillConvexPoly(mask, hull, 1)
+    return int((np.isin(seg[y0:y1, x0:x1], occluders) & (mask > 0)).sum())
 
 
 def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[VisibleBox]:
@@ -109,7 +133,7 @@ def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[
     stats = _per_uid(seg, world._floor_max)
     pose = world.camera_pose(camera)
     thr = world.config.occlusion_threshold
-    scale = 0.5 if w > 320 else 1.0
+    scale = min(1.0, 192.0 / w)  # the occlusion pass only counts pixels: a small render will do
 
     def make(name: str, kind: str, uids: list[int], frac: float = 1.0) -> VisibleBox:
         x1, y1, x2, y2, n = _union([stats[u] for u in uids if u in stats])
@@ -121,9 +145,13 @@ def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[
         if u not in stats and p not in stats:
             continue
         frac = 1.0
-        if _may_be_occluded(world, camera, [u, p], pose):
+        occluders = _nearer_overlapping(world, camera, [u, p], pose)
+        if occluders:
             visible = sum(stats[k][4] for k in (u, p) if k in stats)
-            full = world.isolated_pixels(camera, [u, p], scale)
+            if world.config.occlusion == "render":
+                full = world.isolated_pixels(camera, [u, p], scale)
+            else:
+                full = visible + _hull_hidden(world, camera, u, occluders, seg, pose)
             frac = min(1.0, visible / full) if full > 0 else 1.0
         out.append(make(f"ugv{i}", "ugv", [u, p], frac))
         if p in stats:

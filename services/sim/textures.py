@@ -90,9 +90,11 @@ def lighting_field(h: int, w: int, gain: float, gradient: tuple[float, float], g
 def apply_lighting(
     grey: NDArray[np.uint8], field: NDArray[np.float32], gamma: float, noise_sigma: float, rng: np.random.Generator
 ) -> NDArray[np.uint8]:
-    img = grey.astype(np.float32) * field
-    if not math.isclose(gamma, 1.0):
-        img = 255.0 * np.power(np.clip(img, 0, 255) / 255.0, gamma)
+    img = cv2.multiply(grey.astype(np.float32), field)
     if noise_sigma > 0:
-        img += rng.normal(0.0, noise_sigma, size=img.shape).astype(np.float32)
-    return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise_sigma)
+    out = cv2.convertScaleAbs(img)  # rounds and saturates to 0..255
+    if not math.isclose(gamma, 1.0):
+        lut = np.clip(255.0 * np.power(np.arange(256) / 255.0, gamma) + 0.5, 0, 255).astype(np.uint8)
+        out = cv2.LUT(out, lut)
+    return out

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import cv2
 import numpy as np
 import pybullet as pb
 import pybullet_data
@@ -109,13 +110,17 @@ class World:
         self.kinds: dict[int, str] = {self._plane: "floor", self._uav: "uav"}
         self._ugvs: list[int] = []
         self._pads: list[int] = []
-        self._grow_pool(cfg.ugv_count[1])
 
-    def _grow_pool(self, n: int) -> None:
-        """Load Huskies (and their pads) up to n. The pool only grows: a parked Husky still costs render time,
-        so it starts at the config's maximum UGV count rather than at `max_ugvs`."""
+    def _fit_pool(self, n: int) -> None:
+        """Exactly n Huskies (and pads) loaded: a parked Husky costs as much render time as a visible one (its
+        meshes are still drawn), while loading one costs about as much as one render."""
         if n > self.config.max_ugvs:
             raise ValueError(f"a scene with {n} UGVs exceeds max_ugvs={self.config.max_ugvs}")
+        while len(self._ugvs) > n:
+            for uid in (self._ugvs.pop(), self._pads.pop()):
+                pb.removeBody(uid, physicsClientId=self.client)
+                self.names.pop(uid, None)
+                self.kinds.pop(uid, None)
         while len(self._ugvs) < n:
             i = len(self._ugvs)
             u = B.load_husky(self.client, i)
@@ -140,7 +145,7 @@ class World:
         self.time_s, self.frame_index = 0.0, 0
         x, y, z, yaw = scene.uav
         self.uav = UavState(x, y, z, yaw, np.zeros(4), np.zeros(4))
-        self._grow_pool(len(scene.ugvs))
+        self._fit_pool(len(scene.ugvs))
         self._tracks = [UnicycleState(t) for t in scene.ugvs]
         for uid in self._obstacles + self._plates:
             pb.removeBody(uid, physicsClientId=c)
@@ -262,7 +267,7 @@ class World:
     def render(self, camera: Camera = "c1", boxes: bool = True) -> tuple[NDArray[np.uint8], list[VisibleBox]]:
         """A grayscale uint8 image (H, W) and the visible box of every UGV / pad / obstacle / plate in it."""
         rgba, seg = self._raw(camera)
-        grey = (rgba[..., 0] * 0.299 + rgba[..., 1] * 0.587 + rgba[..., 2] * 0.114).astype(np.uint8)
+        grey = cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY)
         lt = self.scene.lighting
         if camera not in self._field:
             self._field[camera] = lighting_field(*grey.shape, lt.gain, lt.gradient, lt.gamma)

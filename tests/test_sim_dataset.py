@@ -1,0 +1,79 @@
+"""Dataset generation: the YOLO layout, the frames.csv contract, 80/10/10 splits, determinism across worker counts."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from services.sim.config import CameraConfig, WorldConfig
+from services.sim.dataset import assign_splits, generate
+
+REQUIRED = ["frame", "split", "image", "width", "height", "ugv", "x1", "y1", "x2", "y2", "cx", "cy", "area", "aspect", "uav_x", "uav_y", "uav_yaw_deg", "ugv_x", "ugv_y", "theta_deg", "rel_heading_deg", "occluded"]  # fmt: skip
+
+N = 10
+
+
+def small_config(seed: int) -> WorldConfig:
+    return msgspec.structs.replace(WorldConfig(seed=seed), c1=CameraConfig(width=64, height=64))
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ds1")
+    generate(out, N, 7, small_config(7), workers=1, progress=False)
+    return out
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_layout_and_columns(one_worker: Path) -> None:
+    rows = _read(one_worker / "frames.csv")
+    assert rows and list(rows[0])[: len(REQUIRED)] == REQUIRED
+    yaml = (one_worker / "dataset.yaml").read_text()
+    for line in ("train: images/train", "val: images/val", "test: images/test", "nc: 1", "names: ['ugv']"):
+        assert line in yaml
+    images = sorted(one_worker.glob("images/*/*.png"))
+    assert len(images) == N
+    for r in rows:
+        assert (one_worker / r["image"]).exists() and r["image"].startswith(f"images/{r['split']}/")
+        x1, y1, x2, y2, w, h = (float(r[k]) for k in ("x1", "y1", "x2", "y2", "width", "height"))
+        assert float(r["cx"]) == pytest.approx((x1 + x2) / (2 * w), abs=1e-5)
+        assert float(r["area"]) == pytest.approx((x2 - x1) * (y2 - y1) / (w * h), abs=1e-6)
+        assert float(r["aspect"]) == pytest.approx((y2 - y1) / (x2 - x1), abs=1e-5)  # height over width
+        theta = math.degrees(math.atan2(float(r["ugv_y"]) - float(r["uav_y"]), float(r["ugv_x"]) - float(r["uav_x"])))
+        assert float(r["theta_deg"]) == pytest.approx(theta, abs=1e-3)
+        assert float(r["rel_heading_deg"]) == pytest.approx(float(r["theta_deg"]), abs=1e-6)  # UAV at yaw 0
+    # One YOLO line per row, in the label file beside each image.
+    per_frame: dict[str, int] = {}
+    for r in rows:
+        per_frame[r["image"]] = per_frame.get(r["image"], 0) + 1
+    for img in images:
+        rel = str(img.relative_to(one_worker))
+        label = one_worker / rel.replace("images/", "labels/").replace(".png", ".txt")
+        lines = [ln.split() for ln in label.read_text().splitlines()]
+        assert len(lines) == per_frame.get(rel, 0)
+        assert all(ln[0] == "0" and all(0.0 <= float(v) <= 1.0 for v in ln[1:]) for ln in lines)
+    mocap = _read(one_worker / "mocap.csv")
+    assert {m["body"] for m in mocap} >= {"uav", "ugv0"} and len({m["frame"] for m in mocap}) == N
+
+
+def test_splits_are_80_10_10_over_groups() -> None:
+    splits = assign_splits(list(range(100)), seed=3)
+    counts = {s: sum(1 for v in splits.values() if v == s) for s in ("train", "val", "test")}
+    assert counts == {"train": 80, "val": 10, "test": 10}
+    assert splits == assign_splits(list(range(100)), seed=3) and splits != assign_splits(list(range(100)), seed=4)
+
+
+def test_same_output_for_any_worker_count(one_worker: Path, tmp_path: Path) -> None:
+    generate(tmp_path, N, 7, small_config(7), workers=2, progress=False, chunk_frames=2)
+    for name in ("frames.csv", "mocap.csv", "meta.json"):
+        assert (tmp_path / name).read_text() == (one_worker / name).read_text(), name
+    for img in sorted(one_worker.glob("images/*/*.png")):
+        assert (tmp_path / img.relative_to(one_worker)).read_bytes() == img.read_bytes()
