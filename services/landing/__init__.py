@@ -1,0 +1,1 @@
+"""Landing-pad confirmation on C2, publishing LandingStatus."""
