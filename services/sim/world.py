@@ -218,11 +218,12 @@ class World:
         floor_z = cfg.uav_size_m[2] / 2.0
         for _ in range(n):
             s.v_body += alpha * (s.cmd - s.v_body)
+            vx, vy, vz, wz = (float(v) for v in s.v_body)
             c, sn = math.cos(s.yaw), math.sin(s.yaw)
-            s.x += (c * s.v_body[0] - sn * s.v_body[1]) * h
-            s.y += (sn * s.v_body[0] + c * s.v_body[1]) * h
-            s.z = max(floor_z, s.z + s.v_body[2] * h)
-            s.yaw = math.atan2(math.sin(s.yaw + s.v_body[3] * h), math.cos(s.yaw + s.v_body[3] * h))
+            s.x += (c * vx - sn * vy) * h
+            s.y += (sn * vx + c * vy) * h
+            s.z = max(floor_z, s.z + vz * h)
+            s.yaw = math.atan2(math.sin(s.yaw + wz * h), math.cos(s.yaw + wz * h))
             for t in self._tracks:
                 t.advance(self.time_s, h)
             self.time_s += h
@@ -240,7 +241,7 @@ class World:
         return self.scene.c1_pitch_deg if camera == "c1" else self.config.c2.pitch_deg
 
     def intrinsics(self, camera: Camera = "c1") -> Intrinsics:
-        return intrinsics(self.camera_config(camera), self.camera_pitch(camera), self.uav.z)
+        return intrinsics(self.camera_config(camera), float(self.camera_pitch(camera)), float(self.uav.z))
 
     def camera_pose(self, camera: Camera = "c1") -> Any:
         s = self.uav
