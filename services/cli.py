@@ -31,6 +31,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench collision": ("services.collision.evaluate:bench_main", "collision inference ms per frame on CPU"),
     "train landing": ("services.landing.train:main", "train the learned landing-pad model"),
     "eval landing": ("services.landing.evaluate:eval_main", "landing precision/recall/offset error"),
+    "eval closed-loop": ("services.evaluate.closedloop:main", "randomised closed-loop trials in the sim (JSON)"),
+    "bench latency": ("services.evaluate.latency:main", "frame-to-command latency and FPS through Zenoh processes"),
 }
 
 SERVICES = ("camera", "detector", "heading", "collision", "landing", "controller", "gateway", "sim", "router")

@@ -1,0 +1,168 @@
+"""Inference: letterbox, the network (ONNX Runtime on CPU with 2 threads, CUDA when the provider exists, eager
+PyTorch as the fallback), confidence filter, NMS, boxes back in source-image pixels.
+
+A checkpoint (.pt) is self-contained (weights + model config + the train config with its imgsz); `export_onnx`
+writes the same network with a dynamic batch axis and the input size in the ONNX metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from services.common.checkpoint import load_checkpoint as common_load
+from services.detector.data import letterbox
+from services.detector.model import YOLO, ModelConfig
+
+log = logging.getLogger(__name__)
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+DEFAULT_ONNX = WEIGHTS_DIR / "detector.onnx"
+DEFAULT_CKPT = WEIGHTS_DIR / "detector.pt"
+
+
+def load_checkpoint(path: str | Path) -> tuple[YOLO, dict[str, Any]]:
+    """Rebuild the (EMA) model from a checkpoint alone; returns it in eval mode with the checkpoint dict."""
+    ckpt = common_load(path, "detector")
+    model = YOLO(ModelConfig.from_dict(ckpt["model_config"]))
+    model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()})
+    return model.eval(), ckpt
+
+
+def checkpoint_imgsz(ckpt: dict[str, Any]) -> int:
+    return int(ckpt.get("train_config", {}).get("imgsz", 320))
+
+
+def export_onnx(model: YOLO, imgsz: int, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
+    import onnx
+
+    path = Path(path)
+    model = model.eval()
+    x = torch.zeros(1, model.cfg.in_channels, imgsz, imgsz)
+    torch.onnx.export(model, (x,), str(path), input_names=["images"], output_names=["preds"],
+                      dynamic_axes={"images": {0: "batch"}, "preds": {0: "batch"}}, opset_version=17,
+                      dynamo=False)
+    m = onnx.load(str(path))
+    info = {"imgsz": imgsz, "names": list(model.cfg.names), "model_config": model.cfg.to_dict(), **(meta or {})}
+    m.metadata_props.add(key="uavugv", value=json.dumps(info))
+    onnx.save(m, str(path))
+    return path
+
+
+def nms(boxes: np.ndarray, iou: float, max_det: int) -> np.ndarray:
+    """Greedy NMS over xyxy boxes already sorted by descending score; returns kept indices."""
+    x1, y1, x2, y2 = boxes.T
+    area = (x2 - x1) * (y2 - y1)
+    rest = np.arange(len(boxes))
+    keep = []
+    while len(rest) and len(keep) < max_det:
+        i, rest = rest[0], rest[1:]
+        keep.append(i)
+        w = (np.minimum(x2[i], x2[rest]) - np.maximum(x1[i], x1[rest])).clip(0)
+        h = (np.minimum(y2[i], y2[rest]) - np.maximum(y1[i], y1[rest])).clip(0)
+        inter = w * h
+        rest = rest[inter / (area[i] + area[rest] - inter + 1e-9) <= iou]
+    return np.asarray(keep, np.int64)
+
+
+def nms_postprocess(pred: np.ndarray, conf: float = 0.25, iou: float = 0.45, max_det: int = 300,
+                    max_nms: int = 3000) -> list[np.ndarray]:
+    """pred (B, N, 5+nc) decoded network output -> per image (n, 6) x1, y1, x2, y2, score, class (input px)."""
+    out = []
+    nc = pred.shape[2] - 5
+    for p in pred:
+        if nc > 1:
+            cls_scores = p[:, 5:] * p[:, 4:5]
+            cls = cls_scores.argmax(1)
+            score = cls_scores[np.arange(len(p)), cls]
+        else:
+            cls, score = np.zeros(len(p), np.int64), p[:, 4]
+        keep = score > conf
+        p, score, cls = p[keep], score[keep], cls[keep]
+        if not len(p):
+            out.append(np.zeros((0, 6), np.float32))
+            continue
+        order = np.argsort(-score, kind="stable")[:max_nms]
+        p, score, cls = p[order], score[order], cls[order]
+        xyxy = np.c_[p[:, 0] - p[:, 2] / 2, p[:, 1] - p[:, 3] / 2, p[:, 0] + p[:, 2] / 2, p[:, 1] + p[:, 3] / 2]
+        idx = nms(xyxy + (cls * 8192.0)[:, None], iou, max_det)  # class offset: boxes of different classes never overlap
+        out.append(np.c_[xyxy[idx], score[idx], cls[idx]].astype(np.float32))
+    return out
+
+
+class Detector:
+    """Grayscale frames in, boxes in source pixels out. `backend`: auto (ONNX when the file exists), onnx, torch."""
+
+    def __init__(self, weights: str | Path | None = None, backend: str = "auto", threads: int = 2,
+                 imgsz: int | None = None, conf: float = 0.25, iou: float = 0.45, max_det: int = 300) -> None:
+        self.conf, self.iou, self.max_det = conf, iou, max_det
+        weights = Path(weights) if weights else None
+        if backend == "auto":
+            backend = "onnx" if (weights is None or weights.suffix == ".onnx") else "torch"
+        self.backend = backend
+        self.threads = threads
+        if backend == "onnx":
+            self._init_onnx(weights or DEFAULT_ONNX, imgsz)
+        else:
+            self._init_torch(weights or DEFAULT_CKPT, imgsz)
+
+    def _init_onnx(self, path: Path, imgsz: int | None) -> None:
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = self.threads
+        so.inter_op_num_threads = 1
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        providers = ["CPUExecutionProvider"]
+        if "CUDAExecutionProvider" in ort.get_available_providers():
+            providers.insert(0, "CUDAExecutionProvider")
+        self.session = ort.InferenceSession(str(path), so, providers=providers)
+        meta = json.loads(self.session.get_modelmeta().custom_metadata_map.get("uavugv", "{}"))
+        self.imgsz = imgsz or int(meta.get("imgsz", 320))
+        self.names = tuple(meta.get("names", ("ugv",)))
+        self.weights = path
+
+    def _init_torch(self, path: Path, imgsz: int | None) -> None:
+        self.model, ckpt = load_checkpoint(path)
+        self.imgsz = imgsz or checkpoint_imgsz(ckpt)
+        self.names = self.model.cfg.names
+        self.weights = path
+
+    def forward(self, batch: np.ndarray) -> np.ndarray:
+        """batch (B, 1, S, S) float32 in [0, 1] -> (B, N, 5+nc)."""
+        if self.backend == "onnx":
+            return np.asarray(self.session.run(None, {"images": batch})[0])
+        with torch.inference_mode():
+            out = self.model(torch.from_numpy(batch))
+        assert isinstance(out, torch.Tensor)
+        return out.numpy()
+
+    def preprocess(self, imgs: list[np.ndarray]) -> tuple[np.ndarray, list[tuple[float, tuple[int, int]]]]:
+        lbs, geo = [], []
+        for img in imgs:
+            if img.ndim == 3:
+                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            lb, r, pad = letterbox(img, self.imgsz)
+            lbs.append(lb)
+            geo.append((r, pad))
+        batch = np.stack(lbs)[:, None].astype(np.float32) / 255.0  # (B, 1, S, S)
+        return batch, geo
+
+    def __call__(self, imgs: list[np.ndarray]) -> list[np.ndarray]:
+        """Detect in a list of grayscale (H, W) uint8 frames -> per frame (n, 6) x1 y1 x2 y2 score class, px."""
+        if not imgs:
+            return []
+        batch, geo = self.preprocess(imgs)
+        dets = nms_postprocess(self.forward(batch), self.conf, self.iou, self.max_det)
+        out = []
+        for d, (r, (px, py)), img in zip(dets, geo, imgs, strict=True):
+            d = d.copy()
+            d[:, [0, 2]] = ((d[:, [0, 2]] - px) / r).clip(0, img.shape[1])
+            d[:, [1, 3]] = ((d[:, [1, 3]] - py) / r).clip(0, img.shape[0])
+            out.append(d)
+        return out

@@ -1,0 +1,121 @@
+"""Detection metrics with COCO's rules, so the figures can be checked against pycocotools:
+greedy matching by descending score to the best unmatched ground truth, IoU thresholds 0.50:0.05:0.95,
+precision envelope sampled at 101 recall points, at most `max_det` detections per image.
+
+Precision and recall are reported at the confidence that maximises F1 (at IoU 0.5), as YOLOv5's val does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
+RECALL_POINTS = np.linspace(0.0, 1.0, 101)
+
+
+@dataclass
+class DetectionMetrics:
+    map50: float
+    map50_95: float
+    precision: float
+    recall: float
+    f1_conf: float
+    images: int
+    per_class_ap50: dict[int, float] = field(default_factory=dict)
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU of xyxy boxes: (n, 4) x (m, 4) -> (n, m)."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(2)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter / np.maximum(area_a[:, None] + area_b[None] - inter, 1e-12)
+
+
+def _match(det: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """det (n, 4) sorted by descending score, gt (m, 4) -> (n, T) bool: true positive at each IoU threshold."""
+    tp = np.zeros((len(det), len(IOU_THRESHOLDS)), bool)
+    if not len(det) or not len(gt):
+        return tp
+    ious = box_iou(det, gt)  # (n, m)
+    taken = np.zeros((len(IOU_THRESHOLDS), len(gt)), bool)
+    thr = np.minimum(IOU_THRESHOLDS, 1 - 1e-10)[:, None]
+    for d in range(len(det)):
+        cand = np.where((ious[d][None] >= thr) & ~taken, ious[d][None], -1.0)  # (T, m)
+        best = cand.argmax(1)
+        ok = cand[np.arange(len(best)), best] >= 0
+        taken[np.nonzero(ok)[0], best[ok]] = True
+        tp[d] = ok
+    return tp
+
+
+def _ap(tp: np.ndarray, n_gt: int) -> float:
+    """COCO AP from true-positive flags already sorted by descending score."""
+    if n_gt == 0:
+        return float("nan")
+    if not len(tp):
+        return 0.0
+    ctp = np.cumsum(tp)
+    cfp = np.cumsum(~tp)
+    rc = ctp / n_gt
+    pr = ctp / np.maximum(ctp + cfp, np.finfo(np.float64).eps)
+    pr = np.maximum.accumulate(pr[::-1])[::-1]  # precision envelope
+    idx = np.searchsorted(rc, RECALL_POINTS, side="left")
+    q = np.where(idx < len(pr), pr[np.minimum(idx, len(pr) - 1)], 0.0)
+    return float(q.mean())
+
+
+def evaluate(preds: list[np.ndarray], gts: list[np.ndarray], max_det: int = 100) -> DetectionMetrics:
+    """preds: per image (n, 6) x1, y1, x2, y2, score, class; gts: per image (m, 5) class, x1, y1, x2, y2."""
+    if len(preds) != len(gts):
+        raise ValueError("one prediction array per ground-truth image")
+    classes = sorted({int(c) for g in gts for c in g[:, 0]})
+    scores: dict[int, list[np.ndarray]] = {c: [] for c in classes}
+    flags: dict[int, list[np.ndarray]] = {c: [] for c in classes}
+    n_gt = dict.fromkeys(classes, 0)
+    for p, g in zip(preds, gts, strict=True):
+        for c in classes:
+            gc = g[g[:, 0] == c, 1:5]
+            n_gt[c] += len(gc)
+            pc = p[p[:, 5] == c]
+            pc = pc[np.argsort(-pc[:, 4], kind="mergesort")][:max_det]
+            scores[c].append(pc[:, 4])
+            flags[c].append(_match(pc[:, :4], gc))
+    ap = np.zeros((len(classes), len(IOU_THRESHOLDS)))
+    curves = []
+    for k, c in enumerate(classes):
+        s = np.concatenate(scores[c]) if scores[c] else np.zeros(0)
+        f = np.concatenate(flags[c]) if flags[c] else np.zeros((0, len(IOU_THRESHOLDS)), bool)
+        order = np.argsort(-s, kind="mergesort")
+        s, f = s[order], f[order]
+        ap[k] = [_ap(f[:, t], n_gt[c]) for t in range(len(IOU_THRESHOLDS))]
+        curves.append((s, f[:, 0], n_gt[c]))
+    p, r, conf = _best_f1(curves)
+    return DetectionMetrics(
+        map50=float(ap[:, 0].mean()) if classes else 0.0,
+        map50_95=float(ap.mean()) if classes else 0.0,
+        precision=p, recall=r, f1_conf=conf, images=len(gts),
+        per_class_ap50={c: float(ap[k, 0]) for k, c in enumerate(classes)},
+    )
+
+
+def _best_f1(curves: list[tuple[np.ndarray, np.ndarray, int]]) -> tuple[float, float, float]:
+    """Mean precision and recall over classes at the confidence threshold that maximises their F1."""
+    if not curves:
+        return 0.0, 0.0, 0.0
+    grid = np.linspace(0, 1, 1001)
+    ps, rs = [], []
+    for s, tp, n_gt in curves:
+        # Detections with score >= threshold: count them per grid point (scores are sorted descending).
+        n = np.searchsorted(-s, -grid, side="right")
+        ctp = np.concatenate(([0], np.cumsum(tp)))[n]
+        ps.append(np.where(n > 0, ctp / np.maximum(n, 1), 1.0))
+        rs.append(ctp / max(n_gt, 1))
+    p, r = np.mean(ps, 0), np.mean(rs, 0)
+    f1 = 2 * p * r / np.maximum(p + r, 1e-12)
+    i = int(f1.argmax())
+    return float(p[i]), float(r[i]), float(grid[i])

@@ -1,0 +1,23 @@
+"""Detector service settings (flags, env UAVUGV_DETECTOR_*, or a config file; see services.runtime.settings)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from msgspec import Meta
+
+from services.runtime import NodeSettings
+
+
+class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
+    weights: str = ""  # .onnx or .pt; empty: the shipped ONNX model
+    backend: Literal["auto", "onnx", "torch"] = "auto"
+    threads: Annotated[int, Meta(ge=1, le=64)] = 2
+    imgsz: Annotated[int, Meta(ge=0, le=4096, multiple_of=32)] = 0  # 0: the model's own input size
+    conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
+    iou: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.45
+    fleet: bool = False  # take every vehicle's C1 frames (a ground station), newest per vehicle, batched
+    max_batch: Annotated[int, Meta(ge=1, le=64)] = 8
+    frame_max_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 1.0
+    max_frames: Annotated[int, Meta(ge=0)] = 0  # stop after this many frames (0: run until stopped)
+    duration_s: Annotated[float, Meta(ge=0.0)] = 0.0  # stop after this long (0: run until stopped)

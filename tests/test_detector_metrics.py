@@ -1,0 +1,76 @@
+"""Our COCO-style mAP against pycocotools on the same fixture predictions, plus the easy cases."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import numpy as np
+import pytest
+
+from services.detector.metrics import box_iou, evaluate
+
+
+def _fixture(seed: int = 0, n_images: int = 40) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Jittered ground truth (some missed, some with the wrong class) plus random false positives."""
+    rng = np.random.default_rng(seed)
+    preds, gts = [], []
+    for _ in range(n_images):
+        m = int(rng.integers(0, 6))
+        xy = rng.uniform(0, 500, (m, 2))
+        g = np.c_[rng.integers(0, 2, m), xy, xy + rng.uniform(10, 120, (m, 2))]
+        rows = []
+        for c, *box in g:
+            if rng.random() < 0.85:
+                b = np.array(box) + rng.normal(0, rng.uniform(1, 15), 4)
+                rows.append([*b, rng.uniform(0.2, 1), c if rng.random() < 0.9 else 1 - c])
+        for _ in range(int(rng.integers(0, 8))):
+            xy2 = rng.uniform(0, 500, 2)
+            rows.append([*xy2, *(xy2 + rng.uniform(10, 120, 2)), rng.uniform(0, 0.7), rng.integers(0, 2)])
+        p = np.array(rows, float).reshape(-1, 6)
+        p[:, 2:4] = np.maximum(p[:, 2:4], p[:, :2] + 1)
+        preds.append(p)
+        gts.append(g.reshape(-1, 5))
+    return preds, gts
+
+
+def _coco(preds: list[np.ndarray], gts: list[np.ndarray]) -> tuple[float, float]:
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    anns = [{"id": k + 1, "image_id": i, "category_id": int(c), "bbox": [x1, y1, x2 - x1, y2 - y1],
+             "area": (x2 - x1) * (y2 - y1), "iscrowd": 0}
+            for k, (i, (c, x1, y1, x2, y2)) in enumerate((i, row) for i, g in enumerate(gts) for row in g)]
+    gt = COCO()
+    gt.dataset = {"images": [{"id": i} for i in range(len(gts))], "annotations": anns,
+                  "categories": [{"id": 0}, {"id": 1}]}
+    dets = [{"image_id": i, "category_id": int(c), "bbox": [x1, y1, x2 - x1, y2 - y1], "score": s}
+            for i, p in enumerate(preds) for x1, y1, x2, y2, s, c in p]
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt.createIndex()
+        ev = COCOeval(gt, gt.loadRes(dets), "bbox")
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    return float(ev.stats[1]), float(ev.stats[0])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_map_matches_pycocotools(seed: int) -> None:
+    pytest.importorskip("pycocotools")
+    preds, gts = _fixture(seed)
+    ours = evaluate(preds, gts)
+    ref50, ref50_95 = _coco(preds, gts)
+    assert 0.05 < ours.map50 < 0.95  # a fixture that exercises misses, false positives and wrong classes
+    assert ours.map50 == pytest.approx(ref50, abs=1e-9)
+    assert ours.map50_95 == pytest.approx(ref50_95, abs=1e-9)
+
+
+def test_perfect_and_empty() -> None:
+    g = [np.array([[0, 10, 10, 50, 60], [0, 100, 100, 140, 180]], float)]
+    p = [np.c_[g[0][:, 1:], [0.9, 0.8], [0, 0]]]
+    m = evaluate(p, g)
+    assert m.map50 == 1.0 and m.map50_95 == 1.0 and m.precision == 1.0 and m.recall == 1.0
+    none = evaluate([np.zeros((0, 6))], g)
+    assert none.map50 == 0.0 and none.recall == 0.0
+    assert box_iou(g[0][:, 1:], g[0][:, 1:]).diagonal().tolist() == [1.0, 1.0]
