@@ -2,13 +2,15 @@
 
 eval: accuracy, precision, recall, f1, auc (collision at probability >= threshold) and steering RMSE on a dataset
 split (default: every frame, which is what a held-out generated set is). bench: per-frame latency of the whole
-inference path (preprocess from a 640x640 frame + network) for each backend, on one thread.
+inference path (preprocess from a 640x640 frame + network) for each backend, on one thread: wall-clock p50/p99
+and the thread's CPU time p50 (the cost of a frame, apart from waiting for a core), with the load average.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -64,19 +66,27 @@ def bench_main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (16, args.size, args.size), dtype=np.uint8)
-    out: dict[str, object] = {"frame": f"{args.size}x{args.size}", "threads": args.threads}
+    out: dict[str, object] = {
+        "frame": f"{args.size}x{args.size}",
+        "threads": args.threads,
+        "load_avg_1m": round(os.getloadavg()[0], 2),
+        "cores": os.cpu_count(),
+    }
     for backend in ("onnx", "torch"):
         pred = make_predictor(Path(args.weights), backend, args.threads)
         name = type(pred).__name__.replace("Predictor", "").lower()
         for i in range(20):
             pred.predict(frames[i % 16])
-        ms = []
+        ms, cpu = [], []
         for i in range(args.frames):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             pred.predict(frames[i % 16])
             ms.append((time.perf_counter() - t) * 1e3)
+            cpu.append((time.thread_time() - c) * 1e3)
         out[f"{name}_ms_p50"] = round(float(np.percentile(ms, 50)), 3)
         out[f"{name}_ms_p99"] = round(float(np.percentile(ms, 99)), 3)
+        # CPU time of this thread per frame: what a frame costs, apart from waiting for a core on a busy machine.
+        out[f"{name}_cpu_ms_p50"] = round(float(np.percentile(cpu, 50)), 3)
     if args.json:
         print(json.dumps(out))
     else:

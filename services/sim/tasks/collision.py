@@ -181,10 +181,21 @@ class CollisionTask:
         r = float(rng.uniform(0.06, 0.3))
         return Obstacle(kind="pillar", x=x, y=y, size=(r, r, h), grey=grey)
 
+    def _park_zones(self, world: Any) -> None:
+        # The EGL renderer draws collision-only bodies in some frames: the zones must be out of view at render time.
+        for uid in self._zones.values():
+            pb.resetBasePositionAndOrientation(uid, [0, 0, -80], [0, 0, 0, 1], physicsClientId=world.client)
+
     def label(self, world: Any) -> dict[str, Any] | None:
         """The frame's label, or None when a body sits where the crop cannot see it."""
         self._ensure_zones(world)
         self._place_zones(world)
+        try:
+            return self._label(world)
+        finally:
+            self._park_zones(world)
+
+    def _label(self, world: Any) -> dict[str, Any] | None:
         seen = self._hits(world, "seen")
         seen_ids = {h[0] for h in seen}
         if any(h[0] not in seen_ids for h in self._hits(world, "full")):
