@@ -1,0 +1,65 @@
+"""Inference path: ONNX export agrees with PyTorch, NMS, letterbox and boxes back in source pixels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from detector_synth import one_torch_thread  # noqa: F401
+
+from services.common.checkpoint import save_checkpoint
+from services.detector.infer import Detector, export_onnx, nms, nms_postprocess
+from services.detector.model import YOLO, config_for
+
+
+@pytest.fixture
+def tiny_weights(tmp_path: Path) -> tuple[Path, Path]:
+    torch.manual_seed(0)
+    model = YOLO(config_for("tiny")).eval()
+    ckpt = save_checkpoint(tmp_path / "tiny.pt", "detector", model.state_dict(), model.cfg.to_dict(),
+                           {"imgsz": 64}, {})
+    onnx_path = export_onnx(model, 64, tmp_path / "tiny.onnx")
+    return ckpt, onnx_path
+
+
+def test_onnx_matches_pytorch(tiny_weights: tuple[Path, Path]) -> None:
+    ckpt, onnx_path = tiny_weights
+    t, o = Detector(ckpt, backend="torch"), Detector(onnx_path, backend="onnx", threads=1)
+    assert o.imgsz == t.imgsz == 64 and o.names == ("ugv",)
+    x = np.random.default_rng(0).random((3, 1, 64, 64), dtype=np.float32)  # batch of 3: the axis is dynamic
+    a, b = t.forward(x), o.forward(x)
+    assert a.shape == b.shape == (3, 3 * (64 + 16 + 4), 6)
+    np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3)
+    frame = (np.random.default_rng(1).random((120, 200)) * 255).astype(np.uint8)
+    t.conf = o.conf = 0.0
+    t.iou = o.iou = 1.0  # no suppression: near-ties in a random net must not decide the comparison
+    da, db = t([frame])[0], o([frame])[0]
+    assert len(da) == len(db) == 3 * (64 + 16 + 4)
+    np.testing.assert_allclose(da[:20, :5], db[:20, :5], rtol=1e-3, atol=0.05)
+
+
+def test_boxes_come_back_in_source_pixels(tiny_weights: tuple[Path, Path]) -> None:
+    det = Detector(tiny_weights[1], backend="onnx", threads=1)
+    # A 200x100 frame letterboxes to 64x32 + 16 px of padding on top: a box at input (10, 26)-(30, 36)
+    # is source (31.25, 31.25)-(93.75, 62.5).
+    raw = np.zeros((1, 1, 6), np.float32)
+    raw[0, 0] = [20, 31, 20, 10, 0.9, 0]
+    det.forward = lambda batch: raw  # type: ignore[method-assign]
+    out = det([np.zeros((100, 200), np.uint8)])[0]
+    np.testing.assert_allclose(out[0, :4], [31.25, 31.25, 93.75, 62.5], atol=1e-3)
+    assert out[0, 4] == pytest.approx(0.9)
+
+
+def test_nms() -> None:
+    boxes = np.array([[0, 0, 10, 10], [1, 1, 11, 11], [20, 20, 30, 30], [0, 0, 10, 9]], float)
+    assert nms(boxes, 0.5, 300).tolist() == [0, 2]
+    assert nms(boxes, 0.95, 300).tolist() == [0, 1, 2, 3]
+    assert nms(boxes, 0.5, 1).tolist() == [0]
+    pred = np.zeros((1, 4, 7), np.float32)  # two classes: overlapping boxes of different classes both stay
+    pred[0, :, :4] = [[5, 5, 10, 10], [5, 5, 10, 10], [6, 5, 10, 10], [50, 50, 4, 4]]
+    pred[0, :, 4] = [0.9, 0.8, 0.7, 0.1]
+    pred[0, :, 5:] = [[1, 0], [0, 1], [1, 0], [1, 0]]
+    out = nms_postprocess(pred, conf=0.25, iou=0.45)[0]
+    assert sorted(out[:, 5].tolist()) == [0, 1] and len(out) == 2
