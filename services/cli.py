@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train detector": ("services.detector.train:main", "train the YOLOv5 UGV detector on a YOLO-layout dataset"),
     "eval detector": ("services.detector.evaluate:main", "detector mAP/precision/recall/latency on a dataset split"),
     "bench detector": ("services.detector.bench:main", "detector ms/frame p50/p99, PyTorch and ONNX Runtime"),
+    "export detector": ("services.detector.export:main", "a detector training checkpoint -> shipped .pt + .onnx"),
     "train collision": ("services.collision.train:main", "train DroNet on a collision dataset"),
     "train heading": ("services.heading.train:main", "train the heading ANN (paper preset by default) on frames.csv"),
     "eval heading": ("services.heading.eval:main", "heading Table II (JSON) + geometric baseline + paper figures"),
