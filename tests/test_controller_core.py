@@ -80,7 +80,7 @@ def test_search_scans_without_a_target() -> None:
 
 
 def test_search_to_align_turns_towards_the_target() -> None:
-    sim = Sim(yaw_kp=2.0)
+    sim = Sim(yaw_kp=2.0, yaw_ki=0.0, yaw_ff=0.0)
     sim.run(3)
     cmd = sim.step(targets=((1, 20.0, 0.01),))
     assert cmd.state == "align"
@@ -131,7 +131,9 @@ def test_avoid_when_collision_likely_then_resume() -> None:
     sim.run(3, targets=((1, 0.0, 0.01),))
     cmd = sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=-0.5)
     assert cmd.state == "avoid"
-    assert cmd.vy_mps == pytest.approx(-0.3) and cmd.yaw_rate_radps < 0  # steering right → right
+    assert cmd.vy_mps == pytest.approx(-0.3) and cmd.vx_mps < 0.3  # side-step right, forward speed decays
+    assert sim.step(targets=((1, 5.0, 0.01),), p=0.9, steer=-0.5).yaw_rate_radps > 0  # still facing the target
+    assert sim.step(p=0.9, steer=-0.5).yaw_rate_radps < 0  # target out of view: yaw with the steering
     assert sim.run(20, targets=((1, 0.0, 0.01),), p=0.5).state == "avoid"  # hysteresis: not yet clear
     cmd = sim.run(3, targets=((1, 0.0, 0.01),), p=0.1)
     assert cmd.state == "avoid"  # clear for less than avoid_clear_s
@@ -162,12 +164,22 @@ def test_land_needs_consecutive_confirmations_and_centres() -> None:
     assert cmd.frame_seq == sim.seq  # a landing command comes from the C2 frame
 
 
-def test_land_ignores_collision_and_lands_on_pad_size() -> None:
-    sim = Sim(pad_confirm_frames=1, landed_pad_size=0.6)
+def test_land_aborts_on_an_obstacle_before_the_final_descent() -> None:
+    sim = Sim(pad_confirm_frames=1, land_abort_prob=0.7)
+    sim.step(landing=pad(0, visible=True))
+    assert sim.step(landing=pad(0, visible=True), p=0.8).state == "abort"
+
+
+def test_land_final_descent_then_landed() -> None:
+    sim = Sim(pad_confirm_frames=1, touchdown_pad_size=0.6, touchdown_s=0.5, centre_kp=1.0, centre_ki=0.0, descent_mps=0.3,
+              touchdown_mps=0.4)
     sim.step(landing=pad(0, visible=True))
     assert sim.ctl.state == "land"
-    assert sim.step(landing=pad(0, visible=True), p=0.99).state == "land"
-    cmd = sim.step(landing=pad(0, visible=True, size=0.7))
+    sim.step(landing=pad(0, visible=True, size=0.7, oy=-0.1))  # centred and big: the final descent starts
+    assert sim.step(landing=pad(0, visible=True, size=0.8, oy=-0.1), p=0.99).state == "land"  # committed
+    cmd = sim.run(10)  # the pad no longer seen (too close): no abort
+    assert cmd.state == "land" and cmd.vz_mps == pytest.approx(-0.4) and cmd.vx_mps == pytest.approx(0.1)
+    cmd = sim.run(6)
     assert cmd.state == "landed" and (cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps) == (0, 0, 0, 0)
     assert sim.run(5, send=()).state == "landed"  # terminal, even with no inputs
 
@@ -291,3 +303,22 @@ def test_every_command_carries_its_frame_seq() -> None:
 def test_settings_refuse_bad_values(changes: dict[str, object], needle: str) -> None:
     with pytest.raises(msgspec.ValidationError, match=needle):
         msgspec.convert(changes, ControllerSettings)
+
+
+def test_crossing_target_is_tracked_without_lag() -> None:
+    """A target whose bearing drifts at a constant rate: P alone lags by rate/kp; PI + feed-forward catch up."""
+
+    def final_error(**gains: float) -> float:
+        sim = Sim(speed_alpha=1.0, **gains)  # type: ignore[arg-type]
+        bearing, yaw, err = 0.0, 0.0, 0.0
+        for _ in range(300):  # 10 s; the UAV's yaw follows its command exactly in this toy plant
+            bearing += math.radians(6.0) * DT  # 6 °/s
+            err = math.degrees(bearing - yaw)
+            cmd = sim.step(targets=((1, err, 0.01),))
+            yaw += cmd.yaw_rate_radps * DT
+        return abs(err)
+
+    lag_p = final_error(yaw_kp=2.0, yaw_ki=0.0, yaw_ff=0.0)
+    assert lag_p == pytest.approx(6.0 / 2.0, rel=0.1)  # rate / kp
+    assert final_error(yaw_kp=2.0, yaw_ki=1.0, yaw_ff=0.0) < 0.2
+    assert final_error(yaw_kp=2.0, yaw_ki=0.0, yaw_ff=1.0) < 0.2

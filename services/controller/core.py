@@ -68,6 +68,12 @@ class Controller:
         self._pad_streak = 0
         self._pad_seen_s: float | None = None
         self._integral = (0.0, 0.0)
+        self._yaw_i = 0.0
+        self._avoid_side = 1.0
+        self._bearing_rate = 0.0
+        self._prev_err: tuple[int, float, float] | None = None  # track id, error (rad), when
+        self._hold = (0.0, 0.0)
+        self._touchdown_s: float | None = None
 
     def configure(self, settings: ControllerSettings) -> None:
         """Apply new settings live; the state and the filters carry on."""
@@ -179,8 +185,10 @@ class Controller:
                 self._enter(now, "align")
             elif in_state > self.s.avoid_timeout_s:
                 self._enter(now, "abort")
-        elif self.state == "land" and (self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s):
-            self._enter(now, "abort")
+        elif self.state == "land" and self._touchdown_s is None and (
+            self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s or p >= self.s.land_abort_prob
+        ):
+            self._enter(now, "abort")  # pad lost, or something in the way while there is still height to climb
         elif self.state == "abort" and in_state >= self.s.abort_climb_s:
             self._enter(now, "search")
 
@@ -190,18 +198,46 @@ class Controller:
         if self.state in ("align", "approach"):
             return self._track(dt, target, p, c1)
         if self.state == "avoid":
-            why = f"p_coll {p:.2f}, steering {steer:+.2f}"
-            yaw = self.s.avoid_yaw_gain * steer
-            return self._fly(dt, 0.0, _sign(steer) * self.s.avoid_vy_mps, 0.0, yaw, why, self._seq("collision"))
+            return self._avoid(dt, target, p, steer)
         if self.state == "land":
             return self._land(now, dt, pad if isinstance(pad, LandingStatus) else None)
         return self._fly(dt, 0.0, 0.0, self.s.abort_climb_mps, 0.0, "climbing clear", c1)  # abort
+
+    def _avoid(self, dt: float, target: HeadingTarget | None, p: float, steer: float) -> Command:
+        """Side-step towards the free side with no forward speed; keep facing the target when it is in view (so
+        the approach resumes straight away), else yaw with the steering."""
+        if abs(steer) > 0.05:  # keep the side chosen while blocked: a clearing corridor reads steering ≈ 0
+            self._avoid_side = _sign(steer)
+        vy = self._avoid_side * self.s.avoid_vy_mps
+        why = f"p_coll {p:.2f}, steering {steer:+.2f}"
+        yaw = self._yaw_towards(dt, target) if target is not None else self.s.avoid_yaw_gain * steer
+        return self._fly(dt, 0.0, vy, 0.0, yaw, why, self._seq("collision"))
+
+    def _yaw_towards(self, dt: float, target: HeadingTarget) -> float:
+        err = math.radians(target.heading_deg)
+        # PI on the heading; the integral is clamped so it alone never asks for more than the yaw-rate limit.
+        cap = self.s.max_yaw_rate_radps / self.s.yaw_ki if self.s.yaw_ki > 0 else 0.0
+        self._yaw_i = _clamp(self._yaw_i + err * dt, cap)
+        # The target's bearing rate in the lab frame: the error's rate plus our own yaw rate. Fed forward, it turns
+        # the UAV with a crossing target instead of waiting for the error to build up.
+        now = self._last_now or 0.0
+        prev = self._prev_err
+        gap = now - prev[2] if prev is not None else 0.0
+        if prev is not None and prev[0] == target.track_id and 0.0 < gap <= 0.5:
+            meas = (err - prev[1]) / gap + self._yaw
+            b = self._alpha(self.s.bearing_rate_alpha, gap)
+            self._bearing_rate = (1.0 - b) * self._bearing_rate + b * meas
+        elif prev is None or gap > 0.0:
+            self._bearing_rate = 0.0
+        if prev is None or gap > 0.0:  # a second update at the same instant adds no rate information
+            self._prev_err = (target.track_id, err, now)
+        return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * self._bearing_rate
 
     def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:
         if target is None:  # briefly lost (e.g. the UGV slips under C1 at the end of the approach): coast
             return self._fly(dt, self._vx if self.state == "approach" else 0.0, 0.0, 0.0, 0.0, "target lost", seq)
         err_deg = target.heading_deg
-        yaw = self.s.yaw_kp * math.radians(err_deg)
+        yaw = self._yaw_towards(dt, target)
         vx = 0.0
         if self.state == "approach":
             slow = max(0.0, 1.0 - abs(err_deg) / self.s.heading_slowdown_deg)
@@ -214,13 +250,29 @@ class Controller:
 
     def _land(self, now: float, dt: float, pad: LandingStatus | None) -> Command:
         seq = self._seq("landing")
-        if pad is None or not pad.pad_visible:  # within pad_lost_s: hold position, do not descend blind
-            return self._fly(dt, 0.0, 0.0, 0.0, 0.0, "pad out of view", seq)
-        if pad.size >= self.s.landed_pad_size:
+        seen = pad is not None and pad.pad_visible
+        final = self._touchdown_s is not None
+        if final and now - self._touchdown_s >= self.s.touchdown_s:  # type: ignore[operator]
             self._enter(now, "landed")
-            return self._out(0, 0, 0, 0, f"pad size {pad.size:.2f}: touched down", seq)
-        # Image +y is down; with the image top along body +x, a pad below centre lies behind. Image +x is right,
-        # which is body −y.
+            return self._out(0, 0, 0, 0, "touched down", seq)
+        if not seen or pad is None:
+            # Pad briefly out of view (or, in the final descent, too close to see): keep the last velocity, which
+            # follows the UGV; never descend blind except in the final descent.
+            vx, vy = self._hold
+            vz = -self.s.touchdown_mps if final else 0.0
+            return self._out(vx, vy, vz, 0.0, "final descent" if final else "pad out of view", seq)
+        vx, vy = self._centre(dt, pad)
+        centred = max(abs(pad.offset_x), abs(pad.offset_y)) <= self.s.centre_tolerance
+        if centred and pad.size >= self.s.touchdown_pad_size and not final:
+            self._touchdown_s = now
+            final = True
+        vz = -(self.s.touchdown_mps if final else self.s.descent_mps) if centred or final else 0.0
+        why = f"pad at ({pad.offset_x:+.2f}, {pad.offset_y:+.2f}) size {pad.size:.2f}"
+        return self._out(vx, vy, vz, 0.0, ("final descent: " if final else "") + why, seq)
+
+    def _centre(self, dt: float, pad: LandingStatus) -> tuple[float, float]:
+        """PI on the pad's offset in C2. Image +y is down; with the image top along body +x, a pad below centre
+        lies behind. Image +x is right, which is body −y."""
         fwd = -pad.offset_y if self.s.c2_up_is_forward else pad.offset_y
         left = -pad.offset_x if self.s.c2_up_is_forward else pad.offset_x
         ix, iy = self._integral
@@ -229,11 +281,9 @@ class Controller:
         self._integral = (ix, iy)
         vx = self.s.centre_kp * fwd + self.s.centre_ki * ix
         vy = self.s.centre_kp * left + self.s.centre_ki * iy
-        centred = max(abs(pad.offset_x), abs(pad.offset_y)) <= self.s.centre_tolerance
-        vz = -self.s.descent_mps if centred else 0.0
         self._vx = vx
-        why = f"pad at ({pad.offset_x:+.2f}, {pad.offset_y:+.2f}) size {pad.size:.2f}"
-        return self._out(vx, vy, vz, 0.0, why, seq)
+        self._hold = (vx, vy)
+        return vx, vy
 
     # --- outputs
     def _alpha(self, alpha: float, dt: float) -> float:
@@ -275,6 +325,9 @@ class Controller:
         if state in ("hover", "search", "land", "abort"):
             self._vx = 0.0
             self._yaw = 0.0
+            self._yaw_i = 0.0
+            self._prev_err = None
         if state == "land":
             self._integral = (0.0, 0.0)
             self._pad_seen_s = now
+            self._touchdown_s = None

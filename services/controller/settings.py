@@ -51,7 +51,10 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     search_vx_mps: Speed = 0.0
 
     # Align and approach: yaw-rate P control on the predicted heading.
-    yaw_kp: Gain = 2.0  # rad/s per rad of heading error
+    yaw_kp: Gain = 1.0  # rad/s per rad of heading error (higher oscillates with a 0.25 s yaw lag at 10 Hz)
+    yaw_ki: Gain = 0.0  # rad/s per rad·s (off: the feed-forward removes the lag, an integral overshoots)
+    yaw_ff: Annotated[float, Meta(ge=0.0, le=1.5)] = 1.0  # share of the target's estimated bearing rate fed forward
+    bearing_rate_alpha: Alpha = 0.3  # low-pass on that estimate
     yaw_alpha: Alpha = 1.0
     align_deg: Deg = 1.0  # |error| within this → approach
     realign_deg: Deg = 8.0  # |error| beyond this during approach → align
@@ -71,11 +74,14 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     pad_confidence: Prob = 0.6
     pad_confirm_frames: Annotated[int, Meta(ge=1, le=100)] = 3
     pad_lost_s: Seconds = 1.0  # pad out of view this long while landing → abort
-    centre_kp: Gain = 1.0  # m/s per unit of normalised offset
-    centre_ki: Gain = 0.5  # integral term: follows a moving UGV without a steady lag
-    centre_tolerance: Prob = 0.25  # |offset| within this → descend
+    land_abort_prob: Prob = 0.7  # p_coll this high while landing (before the final descent) → abort
+    centre_kp: Gain = 1.5  # m/s per unit of normalised offset
+    centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
+    centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)
     descent_mps: Speed = 0.3
-    landed_pad_size: Prob = 0.6  # apparent pad width over image width at touchdown
+    touchdown_pad_size: Prob = 0.7  # pad this big in C2 (too close to see well): descend blind for touchdown_s
+    touchdown_s: Seconds = 4.0  # then landed (no contact sensor: the timer stands for one)
+    touchdown_mps: Speed = 0.4  # descent speed of the final phase (faster: less drift while C2 sees too little)
     c2_up_is_forward: bool = True  # C2 image top points along body +x (else body −x)
 
     # Abort: climb for a while, then search again.

@@ -1,0 +1,351 @@
+"""Closed-loop evaluation: randomised trials in the simulated lab, the controller flying the UAV from its inputs.
+
+    uavugv eval closed-loop --trials N --seed S [--transport inproc] [--json] [--out DIR]
+
+inproc composes the perception stack (services/evaluate/inputs.py) and the controller's core in one process and
+steps the world in lockstep with the commands, so a run replays exactly from its seed on any machine.
+
+A trial succeeds by the paper's criterion: the sequence completed without intervention — touched down on a pad,
+no collision, no abort, no failsafe hover — and the true heading error of the target below `--align-ok-deg` (1°)
+for most (`--most`, 0.5) of the approach frames in which the target is fully in C1's view. Rendering is the
+camera, so frame-to-command time counts perception and control only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from services.controller.core import Controller
+from services.controller.settings import ControllerSettings
+from services.evaluate.inputs import Stack, geometric_boxes, iou
+
+log = logging.getLogger("closedloop")
+PAD_HALF_M = 0.25
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    fps: float = 10.0
+    c1_size: int = 320
+    c2_size: int = 160
+    max_time_s: float = 45.0
+    ugv_speed_mps: tuple[float, float] = (0.1, 0.4)
+    ugv_count: tuple[int, int] = (1, 3)
+    obstacle_count: tuple[int, int] = (0, 3)
+    start_xy_m: float = 2.0  # UAV start x, y uniform in ±this; yaw uniform
+    align_ok_deg: float = 1.0
+    most: float = 0.5
+    renderer: str = "auto"
+    render: str = "auto"  # auto: only for the inputs a model reads; always; (truth from geometry otherwise)
+
+
+@dataclass
+class Trial:
+    seed: int
+    ugvs: int
+    obstacles: int
+    outcome: str = "timeout"  # landed | missed_pad | collision | abort | timeout
+    success: bool = False
+    landed: bool = False
+    collision: str = ""
+    hovers: int = 0
+    approach_frames: int = 0
+    share_ok: float = 0.0
+    mae_deg: float = float("nan")
+    max_deg: float = float("nan")
+    time_s: float = 0.0
+    landing_offset_m: float = float("nan")
+    trace: dict[str, list[float]] = field(default_factory=dict, repr=False)
+    states: list[str] = field(default_factory=list, repr=False)
+    errors: list[float] = field(default_factory=list, repr=False)
+    latency_ms: list[float] = field(default_factory=list, repr=False)
+
+
+def make_world(tc: TrialConfig, seed: int) -> Any:
+    from services.sim.config import CameraConfig, WorldConfig, default_c2
+    from services.sim.world import World
+
+    c2 = msgspec.structs.replace(default_c2(), width=tc.c2_size, height=tc.c2_size)
+    cfg = WorldConfig(
+        seed=seed,
+        renderer=tc.renderer,
+        c1=CameraConfig(width=tc.c1_size, height=tc.c1_size),
+        c2=c2,  # type: ignore[arg-type]
+        ugv_speed_mps=tc.ugv_speed_mps,
+        ugv_count=tc.ugv_count,
+        obstacle_count=tc.obstacle_count,
+    )
+    return World(cfg)
+
+
+def new_scene(world: Any, tc: TrialConfig, seed: int) -> Any:
+    from services.sim.scene import sample_scene
+
+    rng = np.random.default_rng([seed, 99])
+    x, y = (float(v) for v in rng.uniform(-tc.start_xy_m, tc.start_xy_m, 2))
+    yaw = float(rng.uniform(-180.0, 180.0))
+    z = world.config.uav_start[2]
+    cfg = msgspec.structs.replace(world.config, uav_start=(x, y, z, yaw))
+    return world.reset(scene=sample_scene(cfg, np.random.default_rng([seed, 1]), seed))
+
+
+def _c2_may_see_a_pad(world: Any) -> bool:
+    """C2 is rendered only when a UGV is within reach of its view (a saving: it sees floor otherwise)."""
+    cam = world.config.c2
+    reach = max(0.2, world.uav.z - 0.4) * math.tan(math.radians(cam.fov_deg) / 2.0) * math.sqrt(2.0) + 0.8
+    return any(t.distance_m < reach for t in world.truth())
+
+
+def _camera(world: Any, camera: str, render: bool) -> tuple[Any, list[Any]]:
+    """A rendered image with its mask boxes, or (no image, boxes from projected geometry) when no model looks."""
+    if render:
+        image, boxes = world.render(camera)
+        return image, boxes
+    return None, geometric_boxes(world, camera)
+
+
+def _target_name(cmd: Any, est: Any, dets: list[Any]) -> str | None:
+    if cmd.target_id is None:
+        return None
+    tgt = next((t for t in est.targets if t.track_id == cmd.target_id), None)
+    if tgt is None:
+        return None
+    best = max(dets, key=lambda d: iou(d.xyxy, tgt.bbox_xyxy_px), default=None)
+    return best.truth if best is not None and iou(best.xyxy, tgt.bbox_xyxy_px) > 0.5 else None
+
+
+def _touchdown(world: Any) -> tuple[bool, float]:
+    """On a pad? (the UAV's centre within the pad's square, in the UGV's frame), and the offset in metres."""
+    s = world.uav
+    best = (False, float("inf"))
+    for t in world.truth():
+        c, sn = math.cos(math.radians(t.yaw_deg)), math.sin(math.radians(t.yaw_deg))
+        dx, dy = s.x - t.x, s.y - t.y
+        lx, ly = c * dx + sn * dy, -sn * dx + c * dy
+        off = math.hypot(lx, ly)
+        if off < best[1]:
+            best = (max(abs(lx), abs(ly)) <= PAD_HALF_M, off)
+    return best
+
+
+def run_trial(world: Any, stack: Stack, settings: ControllerSettings, tc: TrialConfig, seed: int) -> Trial:
+    scene = new_scene(world, tc, seed)
+    trial = Trial(seed=seed, ugvs=len(scene.ugvs), obstacles=len(scene.obstacles))
+    ctl = Controller(settings, now_s=0.0)
+    stack.reset()
+    dt = 1.0 / tc.fps
+    tr: dict[str, list[float]] = {k: [] for k in ("t", "err_true", "err_pred", "dist", "z", "vx", "yaw_rate")}
+    last_state = ""
+    for k in range(int(tc.max_time_s / dt)):
+        now = k * dt
+        image, boxes = _camera(world, "c1", tc.render == "always" or stack.needs_image("c1"))
+        t0 = time.perf_counter()
+        est, risk, dets = stack.c1(world, image, boxes, k, now)
+        t_c1 = time.perf_counter() - t0
+        render2 = tc.render == "always" or stack.needs_image("c2")
+        img2, boxes2 = _camera(world, "c2", render2) if _c2_may_see_a_pad(world) else (None, [])
+        t1 = time.perf_counter()
+        landing = stack.c2(world, img2, boxes2, k)
+        cmd = ctl.update(now, est, risk, landing)
+        trial.latency_ms.append((t_c1 + time.perf_counter() - t1) * 1000.0)
+        name = _target_name(cmd, est, dets)
+        truth = {t.name: t for t in world.truth()}
+        in_view = {b.name: b for b in boxes if b.kind == "ugv" and not b.cut_off}
+        err = truth[name].rel_heading_deg if name in truth and name in in_view else float("nan")
+        if cmd.state == "approach" and not math.isnan(err):
+            trial.errors.append(abs(err))
+        if cmd.state == "hover" and last_state != "hover":
+            trial.hovers += 1
+        last_state = cmd.state
+        for key, v in (
+            ("t", now),
+            ("err_true", err),
+            ("dist", truth[name].distance_m if name in truth else math.nan),
+            ("err_pred", cmd.heading_error_deg if cmd.heading_error_deg is not None else math.nan),
+            ("z", world.uav.z),
+            ("vx", cmd.vx_mps),
+            ("yaw_rate", cmd.yaw_rate_radps),
+        ):
+            tr[key].append(float(v))
+        trial.states.append(cmd.state)
+        if cmd.state == "abort":
+            trial.outcome = "abort"
+            break
+        world.apply_command(cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps)
+        world.step(dt)
+        hit = [c for c in world.collisions(0.0) if c.distance_m <= 0.0]
+        if hit:
+            names = {c.body for c in hit}
+            on_pad, off = _touchdown(world)
+            if (
+                any(n.startswith("obstacle") for n in names)
+                or cmd.state not in ("land", "landed")
+                and (names - {"floor"})
+            ):
+                trial.outcome, trial.collision = "collision", ",".join(sorted(names))
+            elif on_pad and names & {f"pad{i}" for i in range(8)}:
+                trial.outcome, trial.landed, trial.landing_offset_m = "landed", True, off
+            else:
+                trial.outcome, trial.landing_offset_m = "missed_pad", off
+            break
+        if cmd.state == "landed":
+            on_pad, off = _touchdown(world)
+            trial.outcome, trial.landing_offset_m = "missed_pad", off  # told landed but nothing touched
+            break
+    trial.time_s = len(tr["t"]) * dt
+    trial.trace = tr
+    e = np.asarray(trial.errors)
+    trial.approach_frames = int(e.size)
+    if e.size:
+        trial.share_ok = float((e < tc.align_ok_deg).mean())
+        trial.mae_deg, trial.max_deg = float(e.mean()), float(e.max())
+    trial.success = trial.landed and trial.hovers == 0 and trial.share_ok > tc.most
+    return trial
+
+
+def summarise(trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float) -> dict[str, Any]:
+    errs = np.concatenate([np.asarray(t.errors) for t in trials]) if trials else np.zeros(0)
+    lat = np.concatenate([np.asarray(t.latency_ms) for t in trials]) if trials else np.zeros(0)
+    det = np.asarray(stack.det_ms)
+    n = len(trials)
+
+    def pct(a: np.ndarray, q: float) -> float | None:
+        return round(float(np.percentile(a, q)), 3) if a.size else None
+
+    outcomes: dict[str, int] = {}
+    for t in trials:
+        outcomes[t.outcome] = outcomes.get(t.outcome, 0) + 1
+    return {
+        "trials": n,
+        "success_rate": round(sum(t.success for t in trials) / n, 4) if n else 0.0,
+        "alignment_mae_deg": round(float(errs.mean()), 4) if errs.size else None,
+        "alignment_max_deg": round(float(errs.max()), 4) if errs.size else None,
+        "approach_share_below_deg": round(float(np.mean([t.share_ok for t in trials])), 4) if n else None,
+        "landing_success_rate": round(sum(t.landed for t in trials) / n, 4) if n else 0.0,
+        "collisions": sum(t.outcome == "collision" for t in trials),
+        "aborts": sum(t.outcome == "abort" for t in trials),
+        "failsafe_hovers": sum(t.hovers for t in trials),
+        "outcomes": outcomes,
+        "mean_time_to_land_s": round(float(np.mean([t.time_s for t in trials if t.landed])), 2)
+        if any(t.landed for t in trials)
+        else None,
+        "frame_to_command_ms_p50": pct(lat, 50),
+        "frame_to_command_ms_p99": pct(lat, 99),
+        "detector_ms_p50": pct(det, 50),
+        "inputs": dict(stack.sources),
+        "input_notes": dict(stack.notes),
+        "transport": "inproc",
+        "trial_config": asdict(tc),
+        "wall_s": round(wall_s, 1),
+    }
+
+
+def worst(trials: list[Trial]) -> Trial:
+    return min(trials, key=lambda t: (t.success, t.landed, -(t.max_deg if not math.isnan(t.max_deg) else 1e9)))
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="uavugv eval closed-loop", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--trials", type=int, default=20)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    p.add_argument("--json", action="store_true", help="print one JSON object (else a short text summary)")
+    p.add_argument("--out", default="runs/closedloop", help="folder for summary.csv/.md and worst_trial.png")
+    p.add_argument("--fps", type=float, default=TrialConfig.fps)
+    p.add_argument("--c1-size", type=int, default=TrialConfig.c1_size)
+    p.add_argument("--c2-size", type=int, default=TrialConfig.c2_size)
+    p.add_argument("--max-time-s", type=float, default=TrialConfig.max_time_s)
+    p.add_argument("--renderer", choices=["auto", "egl", "tiny"], default="auto")
+    p.add_argument(
+        "--render",
+        choices=["auto", "always"],
+        default="auto",
+        help="auto: render a camera only when a model reads it (truth inputs come from geometry)",
+    )
+    p.add_argument("--inputs", default="", help="force sources, e.g. detector=truth,collision=model")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a controller setting")
+    p.add_argument("--no-plot", action="store_true")
+    return p.parse_args(argv)
+
+
+def controller_settings(pairs: list[str]) -> ControllerSettings:
+    from services.runtime.config import apply_changes
+
+    changes = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        changes[key] = json.loads(value) if value[:1] in "-0123456789[{tf" else value
+    return apply_changes(ControllerSettings(), changes)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.transport == "zenoh":
+        print("uavugv eval closed-loop: --transport zenoh is not built yet; use inproc", file=sys.stderr)
+        return 2
+    try:
+        settings = controller_settings(args.set)
+    except ValueError as exc:
+        print(f"uavugv eval closed-loop: {exc}", file=sys.stderr)
+        return 2
+    tc = TrialConfig(
+        fps=args.fps,
+        c1_size=args.c1_size,
+        c2_size=args.c2_size,
+        max_time_s=args.max_time_s,
+        renderer=args.renderer,
+        render=args.render,
+    )
+    want = dict(kv.split("=", 1) for kv in args.inputs.split(",") if kv)
+    stack = Stack(want=want)
+    t0 = time.monotonic()
+    trials: list[Trial] = []
+    world = make_world(tc, args.seed)
+    try:
+        for i in range(args.trials):
+            trials.append(run_trial(world, stack, settings, tc, args.seed + i))
+            t = trials[-1]
+            print(
+                f"trial {i + 1}/{args.trials} seed {t.seed}: {t.outcome} success={t.success} "
+                f"share<1°={t.share_ok:.2f} max={t.max_deg:.2f}° t={t.time_s:.1f}s",
+                file=sys.stderr,
+                flush=True,
+            )
+    finally:
+        world.close()
+    summary = summarise(trials, stack, tc, time.monotonic() - t0)
+    summary["controller"] = msgspec.to_builtins(settings)
+    from services.evaluate.report import write_report
+
+    summary["files"] = write_report(
+        Path(args.out), trials, worst(trials) if trials else None, summary, plot=not args.no_plot
+    )
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        keys = (
+            "trials",
+            "success_rate",
+            "landing_success_rate",
+            "alignment_mae_deg",
+            "alignment_max_deg",
+            "collisions",
+            "frame_to_command_ms_p50",
+            "inputs",
+        )
+        print("\n".join(f"{k}: {summary[k]}" for k in keys))
+    return 0

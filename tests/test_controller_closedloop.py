@@ -1,0 +1,58 @@
+"""A short closed loop in the simulated lab: the controller must find, align on, approach and land on a UGV.
+
+Truth inputs from geometry keep it fast; one trial renders small frames so the rendering path runs too.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pybullet")
+
+from services.evaluate import closedloop as cl  # noqa: E402
+
+TRUTH = "detector=truth,heading=truth,collision=truth,landing=truth"
+
+
+def run(capsys: pytest.CaptureFixture[str], tmp: Path, *extra: str) -> dict[str, object]:
+    rc = cl.main(["--json", "--out", str(tmp), "--inputs", TRUTH, *extra])
+    assert rc == 0
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")][-1]
+    return dict(json.loads(line))
+
+
+def test_closed_loop_trials_succeed(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out = run(capsys, tmp_path, "--trials", "3", "--seed", "2")
+    assert out["trials"] == 3
+    assert out["success_rate"] == 1.0 and out["landing_success_rate"] == 1.0 and out["collisions"] == 0
+    assert out["inputs"] == {"detector": "truth", "heading": "truth", "collision": "truth", "landing": "truth"}
+    assert float(out["alignment_mae_deg"]) < 1.0  # type: ignore[arg-type]
+    for name in ("summary.csv", "summary.md", "worst_trial.png"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_closed_loop_with_rendered_frames(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out = run(
+        capsys,
+        tmp_path,
+        "--trials",
+        "1",
+        "--seed",
+        "13",
+        "--render",
+        "always",
+        "--c1-size",
+        "128",
+        "--c2-size",
+        "64",
+        "--no-plot",
+    )
+    assert out["success_rate"] == 1.0
+
+
+def test_closed_loop_refuses_a_bad_controller_setting(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert cl.main(["--trials", "1", "--out", str(tmp_path), "--set", "max_vx_mps=99"]) == 2
+    assert "max_vx_mps" in capsys.readouterr().err
