@@ -171,8 +171,15 @@ def test_land_aborts_on_an_obstacle_before_the_final_descent() -> None:
 
 
 def test_land_final_descent_then_landed() -> None:
-    sim = Sim(pad_confirm_frames=1, touchdown_pad_size=0.6, touchdown_s=0.5, centre_kp=1.0, centre_ki=0.0, descent_mps=0.3,
-              touchdown_mps=0.4)
+    sim = Sim(
+        pad_confirm_frames=1,
+        touchdown_pad_size=0.6,
+        touchdown_s=0.5,
+        centre_kp=1.0,
+        centre_ki=0.0,
+        descent_mps=0.3,
+        touchdown_mps=0.4,
+    )
     sim.step(landing=pad(0, visible=True))
     assert sim.ctl.state == "land"
     sim.step(landing=pad(0, visible=True, size=0.7, oy=-0.1))  # centred and big: the final descent starts

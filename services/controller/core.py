@@ -185,8 +185,10 @@ class Controller:
                 self._enter(now, "align")
             elif in_state > self.s.avoid_timeout_s:
                 self._enter(now, "abort")
-        elif self.state == "land" and self._touchdown_s is None and (
-            self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s or p >= self.s.land_abort_prob
+        elif (
+            self.state == "land"
+            and self._touchdown_s is None
+            and (self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s or p >= self.s.land_abort_prob)
         ):
             self._enter(now, "abort")  # pad lost, or something in the way while there is still height to climb
         elif self.state == "abort" and in_state >= self.s.abort_climb_s:
