@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
 import pkgutil
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +26,23 @@ PATTERNS = ("pad", "decoy_checker", "decoy_ring", "decoy_cross")
 FLOOR_HALF_M = 60.0
 
 
+@contextlib.contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence pybullet's C-level prints (URDF warnings, EGL banners) on fd 1: commands that print JSON on stdout
+    must print nothing else. They go to stderr instead."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def load_husky(client: int, i: int) -> int:
-    uid = pb.loadURDF("husky/husky.urdf", [3.0 * i, 0.0, PARK_Z], physicsClientId=client)
+    with quiet_stdout():
+        uid = pb.loadURDF("husky/husky.urdf", [3.0 * i, 0.0, PARK_Z], physicsClientId=client)
     return int(uid)
 
 

@@ -9,6 +9,7 @@ floor when a scene does not use them, because loading a Husky costs far more tha
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import tempfile
@@ -64,19 +65,22 @@ class World:
 
     def __init__(self, config: WorldConfig | None = None) -> None:
         self.config = config or WorldConfig()
-        self.client = pb.connect(pb.DIRECT)
-        self.renderer = B.load_renderer(self.client, self.config.renderer)
+        with B.quiet_stdout():
+            self.client = pb.connect(pb.DIRECT)
+            self.renderer = B.load_renderer(self.client, self.config.renderer)
         self._tmp = tempfile.TemporaryDirectory(prefix="uavugv-sim-")
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
         self._build_pool()
         self.time_s = 0.0
         self.frame_index = 0
+        self._rendered = False
         self.reset(self.config.seed)
 
     # --- lifecycle
     def close(self) -> None:
         if self.client >= 0:
-            pb.disconnect(physicsClientId=self.client)
+            with B.quiet_stdout():
+                pb.disconnect(physicsClientId=self.client)
             self.client = -1
             self._tmp.cleanup()
 
@@ -253,16 +257,13 @@ class World:
         view, proj = gl_matrices(self.camera_pose(camera), cam)
         lt = self.scene.lighting
         renderer = pb.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pb.ER_TINY_RENDERER
-        _, _, rgba, _, seg = pb.getCameraImage(
-            w,
-            h,
-            view,
-            proj,
-            renderer=renderer,
-            lightDirection=lt.light_dir,
-            shadow=int(lt.shadows),
-            physicsClientId=self.client,
-        )
+        quiet = B.quiet_stdout() if not self._rendered else contextlib.nullcontext()
+        with quiet:  # the EGL context prints a banner on its first render
+            _, _, rgba, _, seg = pb.getCameraImage(
+                w, h, view, proj, renderer=renderer, lightDirection=lt.light_dir, shadow=int(lt.shadows),
+                physicsClientId=self.client,
+            )  # fmt: skip
+        self._rendered = True
         return np.asarray(rgba, np.uint8).reshape(h, w, 4), np.asarray(seg, np.int32).reshape(h, w)
 
     def render(self, camera: Camera = "c1", boxes: bool = True) -> tuple[NDArray[np.uint8], list[VisibleBox]]:
