@@ -9,7 +9,6 @@ floor when a scene does not use them, because loading a Husky costs far more tha
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import tempfile
@@ -73,7 +72,6 @@ class World:
         self._build_pool()
         self.time_s = 0.0
         self.frame_index = 0
-        self._rendered = False
         self.reset(self.config.seed)
 
     # --- lifecycle
@@ -257,13 +255,11 @@ class World:
         view, proj = gl_matrices(self.camera_pose(camera), cam)
         lt = self.scene.lighting
         renderer = pb.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pb.ER_TINY_RENDERER
-        quiet = B.quiet_stdout() if not self._rendered else contextlib.nullcontext()
-        with quiet:  # the EGL context prints a banner on its first render
+        with B.quiet_stdout():  # the EGL plugin prints a banner on some renders (a new buffer size)
             _, _, rgba, _, seg = pb.getCameraImage(
                 w, h, view, proj, renderer=renderer, lightDirection=lt.light_dir, shadow=int(lt.shadows),
                 physicsClientId=self.client,
             )  # fmt: skip
-        self._rendered = True
         return np.asarray(rgba, np.uint8).reshape(h, w, 4), np.asarray(seg, np.int32).reshape(h, w)
 
     def render(self, camera: Camera = "c1", boxes: bool = True) -> tuple[NDArray[np.uint8], list[VisibleBox]]:
