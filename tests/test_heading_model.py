@@ -39,7 +39,7 @@ def test_geo_features_need_a_camera() -> None:
         box_features(np.array([[1.0, 2.0, 3.0, 4.0]]), 640, 640, "geo")
     cam = Camera.from_fov(640, 640)
     f = box_features(np.array([[300.0, 300.0, 340.0, 340.0]]), 640, 640, "geo", cam)
-    assert f.shape == (1, 15) and abs(f[0, 10]) < 1e-6  # a centred box has zero bearing
+    assert f.shape == (1, 16) and abs(f[0, 10]) < 1e-6 and abs(f[0, 11]) < 1e-6  # centred: zero bearing
 
 
 def test_camera_projection_and_bearing_agree() -> None:
@@ -122,10 +122,10 @@ def _cli(*args: str) -> str:
 
 def test_train_then_eval_prints_every_key(tmp_path: Path) -> None:
     cam = Camera.from_fov(640, 640)
-    data = write(tmp_path / "data", generate(300, 4, cam), cam, 60.0)
-    rows = (data / "frames.csv").read_text().splitlines()
-    rows[1] = rows[1][: rows[1].rfind(",")] + ",1"  # one occluded row: left out, counted
-    (data / "frames.csv").write_text("\n".join(rows) + "\n")
+    rows = generate(300, 4, cam)
+    inside = next(r for r in rows if float(r["x1"]) > 5 and float(r["x2"]) < 630 and float(r["y2"]) < 630)
+    inside["occluded"] = 1  # one occluded row: left out, counted
+    data = write(tmp_path / "data", rows, cam, 60.0)
     _cli("train", "heading", "--data", str(data), "--out", str(tmp_path / "run"), "--preset", "tiny")
     out = _cli(
         "eval",
@@ -161,3 +161,18 @@ def test_shipped_weights_load_and_are_small() -> None:
     assert pred.predict(
         box_features(np.array([[300.0, 300.0, 340.0, 330.0]]), 640, 640, pred.model.features, Camera.from_fov(640, 640))
     )[0].shape == (1,)
+
+
+def test_crop_model_trains_on_rendered_fixture(tmp_path: Path) -> None:
+    from services.heading import crop
+    from services.heading.dataset import load_rows
+
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "img", generate(60, 6, cam), cam, 60.0, images=True)
+    rows = load_rows(data)
+    crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None)
+    assert crops.shape == (60, crop.SIZE, crop.SIZE) and crops.std() > 5  # the box is drawn, not blank
+    np.testing.assert_allclose(crop.mirror(crop.mirror(rows.xyxy, rows.width), rows.width), rows.xyxy)
+    model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=2, width=8)
+    pred = model.predict(crops, rows.xyxy, rows)
+    assert pred.shape == (60,) and np.isfinite(pred).all()

@@ -25,8 +25,8 @@ class Rows:
     height: np.ndarray  # (N,) int
     xyxy: np.ndarray  # (N, 4) float pixels
     heading_deg: np.ndarray  # (N,) float, REP-103 relative heading
-    occluded: np.ndarray  # (N,) bool
-    cut_off: np.ndarray  # (N,) bool
+    occluded: np.ndarray  # (N,) bool: flagged occluded and not cut off (so the two counts never overlap)
+    cut_off: np.ndarray  # (N,) bool: the box touches the image border
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -72,8 +72,23 @@ def load_rows(data_dir: str | Path) -> Rows:
         | (xyxy[:, 2] >= width - 1 - BORDER_PX)
         | (xyxy[:, 3] >= height - 1 - BORDER_PX)
     )
+    if "cut_off" in records[0]:  # the sim says so itself (and folds it into `occluded`, its "flagged")
+        cut = cut | np.array([_bool(r["cut_off"]) for r in records])
+    occluded = np.array([_bool(r.get("occluded", "0")) for r in records]) & ~cut
     extra = {}
-    for key in ("uav_yaw_deg", "theta_deg", "ugv_x", "ugv_y", "uav_x", "uav_y"):
+    for key in (
+        "uav_yaw_deg",
+        "theta_deg",
+        "ugv_x",
+        "ugv_y",
+        "uav_x",
+        "uav_y",
+        "distance_m",
+        "ugv_yaw_deg",
+        "uav_z",
+        "pitch_deg",
+        "episode",
+    ):
         if key in records[0]:
             extra[key] = np.array([float(r[key]) for r in records])
     return Rows(
@@ -84,7 +99,7 @@ def load_rows(data_dir: str | Path) -> Rows:
         height=height,
         xyxy=xyxy,
         heading_deg=np.array([float(r["rel_heading_deg"]) for r in records]),
-        occluded=np.array([_bool(r.get("occluded", "0")) for r in records]),
+        occluded=occluded,
         cut_off=cut,
         extra=extra,
     )

@@ -54,14 +54,14 @@ def evaluate(
         entry: dict[str, Any] = metrics(mean, true)
         entry["baseline"] = metrics(baseline_heading_deg(xyxy[keep], camera), true)
         entry["occluded"] = int((in_split & rows.occluded).sum())
-        entry["cut_off"] = int((in_split & rows.cut_off & ~rows.occluded).sum())
+        entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
         if predictor.members > 1:
             err = np.abs(mean - true)
             entry["mean_std_deg"] = float(std.mean()) if std.size else float("nan")
             entry["within_2std"] = float(np.mean(err <= 2 * std)) if std.size else float("nan")
         report[split] = entry
-        if plots is not None and split == splits[0]:
+        if plots is not None and split == ("test" if "test" in splits else splits[0]):
             report["plots"] = draw(plots, split, mean, true)
     return report
 

@@ -5,8 +5,10 @@ alpha = height / width (height over width: easy to get backwards). The richer se
 it (see MODEL_CARD.md):
 
 - `box`: the paper's four plus the corners and the width and height, all normalised (10 features);
-- `geo`: `box` plus calibrated bearings of the box centre, its left and right edges and its bottom centre, and
-  log-area (15 features). This one needs the camera's intrinsics and pitch, like the geometric baseline.
+- `geo`: `box` plus the geometric baseline's bearing (`bearing_g`, from the UAV centre), the camera-ray bearings
+  of the box centre, its left and right edges and its bottom centre, and log-area (16 features). This one needs
+  the camera's intrinsics, pitch, height and mount, like the baseline. With `residual` models the network only
+  predicts the correction to `bearing_g`.
 
 Standardisation (z-scores fitted on the training split, stored in the checkpoint) is a separate switch.
 """
@@ -34,6 +36,7 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {
         "y2",
         "w",
         "h",
+        "bearing_g",
         "bearing_c",
         "bearing_l",
         "bearing_r",
@@ -42,6 +45,7 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {
     ),
 }
 NEEDS_CAMERA = {"geo"}
+BASELINE_FEATURE = "bearing_g"  # in tens of degrees, like the other bearings
 
 
 def box_features(
@@ -77,6 +81,7 @@ def box_features(
             raise ValueError(f"feature set {kind!r} needs the camera's intrinsics")
         uc, vc = (x1 + x2) / 2, (y1 + y2) / 2
         # Bearings in tens of degrees keep them on the same scale as the other features.
+        cols["bearing_g"] = camera.ground_bearing_deg(uc, vc) / 10  # the geometric baseline itself
         cols["bearing_c"] = camera.bearing_deg(uc, vc) / 10
         cols["bearing_l"] = camera.bearing_deg(x1, vc) / 10
         cols["bearing_r"] = camera.bearing_deg(x2, vc) / 10

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from services.heading.features import FEATURE_SETS, Normaliser
+from services.heading.features import BASELINE_FEATURE, FEATURE_SETS, Normaliser
 
 FORMAT = "uavugv-heading/1"
 
@@ -29,10 +29,17 @@ class ModelConfig:
     features: str = "paper"
     hidden: tuple[int, ...] = (64, 32)
     standardise: bool = False
+    residual: bool = False  # predict the correction to the geometric baseline (feature `bearing_g`)
 
     @property
     def n_in(self) -> int:
         return len(FEATURE_SETS[self.features])
+
+    def offset_deg(self, features: np.ndarray) -> np.ndarray:
+        """What the network's output is added to: the baseline bearing for residual models, else 0."""
+        if not self.residual:
+            return np.zeros(len(features))
+        return 10.0 * np.asarray(features, np.float64)[:, FEATURE_SETS[self.features].index(BASELINE_FEATURE)]
 
 
 @dataclass
@@ -65,6 +72,11 @@ PRESETS: dict[str, Preset] = {
         ModelConfig("geo", (128, 128, 64), True),
         TrainConfig(epochs=200, schedule="cosine"),
         note="box + calibrated bearings, 128-128-64, 200 epochs, cosine lr",
+    ),
+    "geo-res": Preset(
+        ModelConfig("geo", (128, 128, 64), True, residual=True),
+        TrainConfig(epochs=200, schedule="cosine"),
+        note="geo features, predicts the correction to the geometric baseline, 128-128-64, 200 epochs, cosine lr",
     ),
     "tiny": Preset(ModelConfig("paper", (16,), True), TrainConfig(epochs=5), note="tests"),
 }
@@ -127,7 +139,7 @@ class Predictor:
             h = h @ w + b  # (K, N, out)
             if i < len(self.layers) - 1:
                 h = np.maximum(h, 0.0)
-        return np.asarray(self.normaliser.y_inverse(h[..., 0]), dtype=np.float64)
+        return np.asarray(self.normaliser.y_inverse(h[..., 0]), dtype=np.float64) + self.model.offset_deg(features)
 
     def predict(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, F) -> mean (N,) and member standard deviation (N,) in degrees (zeros for one member)."""

@@ -19,7 +19,7 @@ import numpy as np
 
 from services.heading.baseline import Camera
 
-HUSKY_LWH_M = (1.0, 0.67, 0.4)
+HUSKY_LWH_M = (1.01, 0.692, 0.405)  # services/sim/bodies.py: bumpers, wheels, top plate
 COLUMNS = [
     "frame",
     "split",
@@ -43,6 +43,7 @@ COLUMNS = [
     "theta_deg",
     "rel_heading_deg",
     "occluded",
+    "ugv_yaw_deg",
 ]
 
 
@@ -118,7 +119,8 @@ def generate(
                 "uav_yaw_deg": math.degrees(uav_yaw),
                 "ugv_x": ugv_x,
                 "ugv_y": ugv_y,
-                "theta_deg": math.degrees(theta),
+                "theta_deg": math.degrees(math.atan2(ugv_y - uav_y, ugv_x - uav_x)),
+                "ugv_yaw_deg": math.degrees(theta),
                 "rel_heading_deg": math.degrees(math.atan2(by, bx)),
                 "occluded": 0,
             }
@@ -127,9 +129,37 @@ def generate(
     return rows
 
 
-def write(out: str | Path, rows: list[dict[str, object]], camera: Camera, fov_deg: float) -> Path:
+# Face shades (front, back, left, right, top) so that a crop shows which way the box faces.
+FACES = (((0, 1, 5, 4), 70), ((2, 3, 7, 6), 110), ((0, 2, 6, 4), 150), ((1, 3, 7, 5), 175), ((4, 5, 7, 6), 215))
+
+
+def render(camera: Camera, corners: np.ndarray, seed: int) -> np.ndarray:
+    """A grey image of the box: visible faces filled far to near (painter's order), a noisy floor around it."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = np.clip(rng.normal(95, 6, (camera.height, camera.width)), 0, 255).astype(np.uint8)
+    uv = camera.project(corners)
+    cam_pos = np.array([camera.mount_x_m, 0.0, camera.height_m])
+    depth = [float(np.linalg.norm(corners[list(idx)].mean(axis=0) - cam_pos)) for idx, _ in FACES]
+    for k in np.argsort(depth)[::-1]:
+        idx, shade = FACES[k]
+        cv2.fillConvexPoly(img, np.round(uv[list(idx)] * 16).astype(np.int32), int(shade), cv2.LINE_AA, shift=4)
+    return img
+
+
+def write(out: str | Path, rows: list[dict[str, object]], camera: Camera, fov_deg: float, images: bool = False) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if images:
+        import cv2
+
+        for r in rows:
+            path = out / str(r["image"])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            bx, by = _body_xy(r)
+            corners = ugv_corners(bx, by, math.radians(float(r["ugv_yaw_deg"]) - float(r["uav_yaw_deg"])))
+            cv2.imwrite(str(path), render(camera, corners, int(r["frame"])))  # type: ignore[call-overload]
     with (out / "frames.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=COLUMNS)
         w.writeheader()
@@ -140,6 +170,12 @@ def write(out: str | Path, rows: list[dict[str, object]], camera: Camera, fov_de
         f"  height_m: {camera.height_m}\n  mount_x_m: {camera.mount_x_m}\n"
     )
     return out
+
+
+def _body_xy(r: dict[str, object]) -> tuple[float, float]:
+    dx, dy = float(r["ugv_x"]) - float(r["uav_x"]), float(r["ugv_y"]) - float(r["uav_y"])  # type: ignore[arg-type]
+    yaw = math.radians(float(r["uav_yaw_deg"]))  # type: ignore[arg-type]
+    return math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,9 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pitch-deg", type=float, default=20.0)
     p.add_argument("--height-m", type=float, default=1.5)
     p.add_argument("--move-uav", action="store_true", help="random UAV pose too (heading stays relative)")
+    p.add_argument("--images", action="store_true", help="also draw shaded images (for the crop model)")
     a = p.parse_args(argv)
     cam = Camera.from_fov(a.size, a.size, a.fov_deg, a.pitch_deg, a.height_m)
-    out = write(a.out, generate(a.frames, a.seed, cam, move_uav=a.move_uav), cam, a.fov_deg)
+    out = write(a.out, generate(a.frames, a.seed, cam, move_uav=a.move_uav), cam, a.fov_deg, a.images)
     print(f"wrote {a.frames} rows to {out / 'frames.csv'}")
     return 0
 

@@ -68,6 +68,7 @@ def fit(
 
     torch.set_num_threads(1)
     seeds = seeds if seeds is not None else [train.seed + k for k in range(members)]
+    y = y - model.offset_deg(x)  # residual models learn the correction to the baseline
     norm = Normaliser.fit(x, y) if model.standardise else Normaliser.identity(x.shape[1])
     X, Y = torch.from_numpy(norm.x(x)), torch.from_numpy(norm.y(y))
     params = build_members(model, seeds)
@@ -109,6 +110,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfig]:
         model.hidden = tuple(int(v) for v in args.hidden.split(","))
     if args.standardise is not None:
         model.standardise = args.standardise
+    if getattr(args, "residual", None) is not None:
+        model.residual = args.residual
     for key in ("epochs", "lr", "batch", "schedule", "seed", "boxes"):
         if getattr(args, key) is not None:
             setattr(train, key, getattr(args, key))
@@ -131,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--features", choices=["paper", "box", "geo"], default=None)
     p.add_argument("--hidden", default=None, help="hidden widths, e.g. 128,128,64")
     p.add_argument("--standardise", action=argparse.BooleanOptionalAction, default=None)
+    p.add_argument("--residual", action=argparse.BooleanOptionalAction, default=None)
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--batch", type=int, default=None)

@@ -1,0 +1,262 @@
+"""A small network that also looks at the crop: what the box alone cannot say (the UGV's orientation).
+
+A box hides which way the UGV faces, and at close range that moves the UGV's reference point inside its box by
+degrees of bearing. A 48x48 grayscale crop around the box shows it. `CropNet`: three strided 3x3 convolutions
+and a global average pool give 64 numbers, joined with the standardised box features and fed to an MLP that
+predicts the standardised heading. Training mirrors each sample left-right half the time (image flipped,
+box mirrored, heading negated): exact for a camera with no roll mounted on the UAV's axis.
+
+Offline experiment (train / eval on a dataset with images); the service uses box-only models.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.heading.baseline import Camera
+from services.heading.dataset import Rows
+from services.heading.features import Normaliser, box_features
+from services.heading.model import ModelConfig
+
+log = logging.getLogger("heading.crop")
+SIZE = 48
+PAD = 0.15  # context around the box, as a share of its size
+CACHE = Path("runs/heading_crop_cache")  # crops are keyed by dataset path and boxes
+
+
+def crops_for(
+    rows: Rows, data_dir: str | Path, xyxy: np.ndarray, size: int = SIZE, cache_dir: Path | None = CACHE
+) -> np.ndarray:
+    """(N, size, size) uint8 crops of each row's box (expanded by PAD), resized; cached under runs/."""
+    import cv2
+
+    key = hashlib.sha1(
+        f"{Path(data_dir).resolve()}|{size}|{PAD}|{xyxy.tobytes().hex()[:4096]}|{len(rows)}".encode()
+    ).hexdigest()[:16]
+    cache = (cache_dir or Path()) / f"{key}.npy"
+    if cache_dir is not None and cache.exists():
+        return np.load(cache)
+    out = np.zeros((len(rows), size, size), np.uint8)
+    order = np.argsort(rows.image, kind="stable")
+    current, img = None, None
+    for i in order:
+        if rows.image[i] != current:
+            current = rows.image[i]
+            img = cv2.imread(str(Path(data_dir) / current), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise FileNotFoundError(f"cannot read {current} under {data_dir}")
+        assert img is not None
+        x1, y1, x2, y2 = xyxy[i]
+        pw, ph = PAD * (x2 - x1) + 2, PAD * (y2 - y1) + 2
+        a, b = int(max(math.floor(x1 - pw), 0)), int(max(math.floor(y1 - ph), 0))
+        c, d = int(min(math.ceil(x2 + pw), img.shape[1])), int(min(math.ceil(y2 + ph), img.shape[0]))
+        if c - a >= 2 and d - b >= 2:
+            out[i] = cv2.resize(img[b:d, a:c], (size, size), interpolation=cv2.INTER_AREA)
+    if cache_dir is not None:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        np.save(cache, out)
+    return out
+
+
+def build(n_box: int, width: int = 32) -> Any:
+    import torch
+    from torch import nn
+
+    class CropNet(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            w = width
+            self.conv = nn.Sequential(
+                nn.Conv2d(1, w // 2, 3, 2, 1),
+                nn.ReLU(),  # (B, w/2, 24, 24)
+                nn.Conv2d(w // 2, w, 3, 2, 1),
+                nn.ReLU(),  # (B, w, 12, 12)
+                nn.Conv2d(w, 2 * w, 3, 2, 1),
+                nn.ReLU(),  # (B, 2w, 6, 6)
+                nn.Conv2d(2 * w, 2 * w, 3, 1, 1),
+                nn.ReLU(),
+            )
+            self.head = nn.Sequential(
+                nn.Linear(2 * w * 4 + n_box, 128), nn.ReLU(), nn.Linear(128, 64), nn.ReLU(), nn.Linear(64, 1)
+            )
+
+        def forward(self, img: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
+            z = nn.functional.adaptive_avg_pool2d(self.conv(img), 2).flatten(1)  # (B, 2w*4): coarse layout kept
+            return self.head(torch.cat([z, box], dim=1)).squeeze(1)  # (B,)
+
+    return CropNet()
+
+
+def mirror(xyxy: np.ndarray, width: np.ndarray) -> np.ndarray:
+    return np.stack([width - xyxy[:, 2], xyxy[:, 1], width - xyxy[:, 0], xyxy[:, 3]], axis=1)
+
+
+def offset(features: str, box: np.ndarray) -> np.ndarray:
+    """With `geo` features the network predicts the correction to the geometric baseline (see model.py)."""
+    return ModelConfig(features, residual=features == "geo").offset_deg(box)
+
+
+class CropModel:
+    def __init__(self, net: Any, norm: Normaliser, features: str, camera: Camera | None) -> None:
+        self.net, self.norm, self.features, self.camera = net, norm, features, camera
+
+    def _raw(self, xyxy: np.ndarray, rows: Rows) -> np.ndarray:
+        return box_features(xyxy, rows.width, rows.height, self.features, self.camera)
+
+    def _box(self, xyxy: np.ndarray, rows: Rows) -> np.ndarray:
+        return self.norm.x(self._raw(xyxy, rows))
+
+    def predict(self, crops: np.ndarray, xyxy: np.ndarray, rows: Rows, tta: bool = True) -> np.ndarray:
+        import torch
+
+        self.net.eval()
+        outs = []
+        variants = [(crops, xyxy, 1.0)]
+        if tta:  # average with the mirrored view
+            variants.append((crops[:, :, ::-1].copy(), mirror(xyxy, rows.width), -1.0))
+        with torch.no_grad():
+            for c, b, sign in variants:
+                img = torch.from_numpy(c[:, None].astype(np.float32) / 255.0)
+                pred = torch.cat(
+                    [
+                        self.net(img[k : k + 512], torch.from_numpy(self._box(b, rows)[k : k + 512]))
+                        for k in range(0, len(c), 512)
+                    ]
+                ).numpy()
+                outs.append(sign * (self.norm.y_inverse(pred) + offset(self.features, self._raw(b, rows))))
+        return np.mean(outs, axis=0)
+
+
+def train_crop(
+    crops: np.ndarray,
+    xyxy: np.ndarray,
+    y: np.ndarray,
+    rows: Rows,
+    features: str,
+    camera: Camera | None,
+    epochs: int = 30,
+    lr: float = 2e-3,
+    batch: int = 64,
+    seed: int = 0,
+    width: int = 32,
+) -> CropModel:
+    import torch
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    box = box_features(xyxy, rows.width, rows.height, features, camera)
+    box_m = box_features(mirror(xyxy, rows.width), rows.width, rows.height, features, camera)
+    y, y_m = y - offset(features, box), -y - offset(features, box_m)
+    # The normaliser sees both views, so a mirrored sample is as typical as a plain one.
+    norm = Normaliser.fit(np.concatenate([box, box_m]), np.concatenate([y, y_m]))
+    norm.y_mean = 0.0
+    net = build(box.shape[1], width)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    steps = epochs * math.ceil(len(y) / batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.15)
+    img_all = crops.astype(np.float32) / 255.0
+    for epoch in range(epochs):
+        net.train()
+        perm = rng.permutation(len(y))
+        total = 0.0
+        for s in range(0, len(y), batch):
+            idx = perm[s : s + batch]
+            flip = rng.random(len(idx)) < 0.5
+            img = np.where(flip[:, None, None], img_all[idx][:, :, ::-1], img_all[idx])
+            b = np.where(flip[:, None], box_m[idx], box[idx])
+            t = np.where(flip, y_m[idx], y[idx])
+            pred = net(torch.from_numpy(np.ascontiguousarray(img[:, None])), torch.from_numpy(norm.x(b)))
+            loss = torch.nn.functional.mse_loss(pred, torch.from_numpy(norm.y(t)))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(idx)
+        log.info("crop epoch %d/%d  train mse (normalised) %.5f", epoch + 1, epochs, total / len(y))
+    return CropModel(net, norm, features, camera)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+    import time
+
+    import torch
+
+    from services.heading.baseline import camera_for_dataset
+    from services.heading.dataset import load_rows
+    from services.heading.features import NEEDS_CAMERA
+    from services.heading.train import add_common_args, boxes_for, metrics
+
+    p = argparse.ArgumentParser(prog="uavugv train heading-crop", description=__doc__)
+    add_common_args(p)
+    p.add_argument("--out", required=True)
+    p.add_argument("--features", choices=["paper", "box", "geo"], default="box")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--width", type=int, default=32)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    rows = load_rows(args.data)
+    camera = camera_for_dataset(args.data, int(rows.width[0]), int(rows.height[0]), args.fov_deg, args.pitch_deg)
+    cam = camera if args.features in NEEDS_CAMERA else None
+    xyxy, matched = boxes_for(rows, args.data, args.boxes or "truth", args.detector_weights)
+    keep = rows.clean & matched
+    t0 = time.monotonic()
+    crops = crops_for(rows, args.data, xyxy)
+    log.info("crops for %d rows in %.0f s", len(rows), time.monotonic() - t0)
+    tr = keep & (rows.split == "train")
+    t0 = time.monotonic()
+    model = train_crop(
+        crops[tr],
+        xyxy[tr],
+        rows.heading_deg[tr],
+        rows.take(tr),
+        args.features,
+        cam,
+        args.epochs,
+        args.lr,
+        seed=args.seed,
+        width=args.width,
+    )
+    report: dict[str, Any] = {
+        "model": "crop",
+        "features": args.features,
+        "epochs": args.epochs,
+        "train_s": round(time.monotonic() - t0, 1),
+        "boxes": args.boxes or "truth",
+    }
+    for split in ("val", "test"):
+        m = keep & (rows.split == split)
+        report[split] = metrics(model.predict(crops[m], xyxy[m], rows.take(m)), rows.heading_deg[m])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.save(
+        {
+            "state": model.net.state_dict(),
+            "normaliser": model.norm.to_dict(),
+            "features": args.features,
+            "width": args.width,
+            "size": SIZE,
+            "pad": PAD,
+            "metrics": report,
+        },
+        out / "heading_crop.pt",
+    )
+    (out / "train.json").write_text(json.dumps(report, indent=2))
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
