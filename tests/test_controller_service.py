@@ -105,3 +105,18 @@ def test_controller_process_commands_failsafe_and_sigterm(router: str) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_demo_status_leads_with_the_flight() -> None:
+    from services.launcher.demo import flight_status
+
+    services = {
+        "uav1/controller": {
+            "status": {"detail": "approach: target 1 at +0.42 deg", "metrics": {"heading_error_deg": 0.42}}
+        },
+        "uav1/sim": {"status": {"metrics": {"fps": 14.93}}},
+    }
+    assert flight_status(services) == "approach err=+0.42° 14.9fps"
+    services["uav1/controller"]["status"] = {"detail": "hover: heading never received", "metrics": {}}
+    assert flight_status(services) == "hover (heading never received) 14.9fps"
+    assert flight_status({"uav1/sim": services["uav1/sim"]}) == ""

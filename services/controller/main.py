@@ -63,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
                 node.detail = f"{cmd.state}: {cmd.reason}"
                 if cmd.heading_error_deg is not None:
                     node.metrics["heading_error_deg"] = cmd.heading_error_deg
+                else:
+                    node.metrics.pop("heading_error_deg", None)
 
             node.spin(step, period_s=1.0 / settings.rate_hz, duration_s=settings.duration_s)
     return 0

@@ -143,7 +143,7 @@ def run_trial(world: Any, stack: Stack, settings: ControllerSettings, tc: TrialC
     scene = new_scene(world, tc, seed)
     trial = Trial(seed=seed, ugvs=len(scene.ugvs), obstacles=len(scene.obstacles))
     ctl = Controller(settings, now_s=0.0)
-    stack.reset()
+    stack.reset(seed)
     dt = 1.0 / tc.fps
     tr: dict[str, list[float]] = {k: [] for k in ("t", "err_true", "err_pred", "dist", "z", "vx", "yaw_rate")}
     last_state = ""
@@ -246,6 +246,7 @@ def summarise(trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float)
         "inputs": dict(stack.sources),
         "input_notes": dict(stack.notes),
         "transport": "inproc",
+        "heading_noise_deg": stack.heading_noise_deg,
         "trial_config": asdict(tc),
         "wall_s": round(wall_s, 1),
     }
@@ -276,6 +277,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         help="auto: render a camera only when a model reads it (truth inputs come from geometry)",
     )
     p.add_argument("--inputs", default="", help="force sources, e.g. detector=truth,collision=model")
+    p.add_argument(
+        "--heading-noise-deg",
+        type=float,
+        default=0.0,
+        help="Gaussian noise (σ) on truth headings, a stand-in for a heading model's error",
+    )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a controller setting")
     p.add_argument("--no-plot", action="store_true")
     return p.parse_args(argv)
@@ -311,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         render=args.render,
     )
     want = dict(kv.split("=", 1) for kv in args.inputs.split(",") if kv)
-    stack = Stack(want=want)
+    stack = Stack(want=want, heading_noise_deg=args.heading_noise_deg)
     t0 = time.monotonic()
     trials: list[Trial] = []
     world = make_world(tc, args.seed)

@@ -71,12 +71,14 @@ class Stack:
     want: dict[str, str] = field(default_factory=dict)
     corridor_m: float = 2.0
     corridor_half_m: float = 0.55
+    heading_noise_deg: float = 0.0  # Gaussian noise on truth headings: a stand-in for a model's error
     sources: dict[str, Source] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)
     det_ms: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self._models: dict[str, Any] = {}
+        self._rng = np.random.default_rng(0)
         for name in NAMES:
             want = self.want.get(name, "auto")
             self.sources[name] = "truth"
@@ -124,8 +126,9 @@ class Stack:
         backend = "onnx" if DEFAULT_WEIGHTS.with_suffix(".onnx").exists() else "torch"
         return make_estimator("learned", DEFAULT_WEIGHTS, backend=backend, threads=1)
 
-    def reset(self) -> None:
+    def reset(self, seed: int = 0) -> None:
         """A new trial: trackers and filters start empty."""
+        self._rng = np.random.default_rng([seed, 5])
         if self.sources["heading"] == "model":
             self._heading_core = self._models["heading"]()
 
@@ -171,12 +174,17 @@ class Stack:
             targets.append(
                 HeadingTarget(
                     track_id=int(d.truth[3:]),
-                    heading_deg=truth[d.truth].rel_heading_deg,
+                    heading_deg=self._noisy(truth[d.truth].rel_heading_deg),
                     bbox_xyxy_px=d.xyxy,
                     area=min(1.0, (x2 - x1) * (y2 - y1) / (w * h)),
                 )
             )
         return HeadingEstimate(header=_hdr(seq, "heading"), frame_seq=seq, targets=targets)
+
+    def _noisy(self, heading_deg: float) -> float:
+        if self.heading_noise_deg <= 0:
+            return heading_deg
+        return max(-180.0, min(180.0, heading_deg + float(self._rng.normal(0.0, self.heading_noise_deg))))
 
     def _collision(self, world: Any, image: np.ndarray | None, seq: int) -> CollisionRisk:
         if self.sources["collision"] == "model":

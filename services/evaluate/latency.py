@@ -41,6 +41,12 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _port_open(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 def render_frames(n: int, size: int, seed: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """n consecutive C1 frames (and C2 frames) of one sim scene with UGVs in view; falls back to noise."""
     try:
@@ -99,6 +105,10 @@ def start(args: argparse.Namespace, endpoint: str, logs: Path) -> list[subproces
             stderr=open(logs / "router.log", "wb"),  # noqa: SIM115
         )
     )
+    port = int(endpoint.rsplit(":", 1)[1])
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and not _port_open(port):
+        time.sleep(0.05)
     for name in args.services:
         extra = ["--log-level", "warning"] + (["--threads", str(args.threads)] if name == "detector" else [])
         procs.append(
@@ -125,16 +135,17 @@ def stop(procs: list[subprocess.Popen[bytes]]) -> None:
             p.wait()
 
 
-def _wait_up(lst: Listener, services: list[str], timeout_s: float) -> list[str]:
+def _wait_up(lst: Listener, procs: dict[str, subprocess.Popen[bytes]], timeout_s: float) -> tuple[list[str], list[str]]:
+    """Wait for a status from every service still running; (missing, exited)."""
     deadline = time.monotonic() + timeout_s
     codec: Codec[Any] = Codec(topic("status"))
-    while time.monotonic() < deadline:
+    while True:
         seen = {m.service for _, raw in list(lst.got["status"]) if (m := codec.decode(raw)) is not None}
-        missing = [s for s in services if s not in seen]
-        if not missing:
-            return []
+        exited = [n for n, p in procs.items() if p.poll() is not None]
+        missing = [n for n in procs if n not in seen and n not in exited]
+        if not missing or time.monotonic() >= deadline:
+            return missing, exited
         time.sleep(0.1)
-    return missing
 
 
 def play(
@@ -230,12 +241,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with open_session(ZenohOptions(connect=(endpoint,))) as session:
             lst = Listener(session, args.vehicle)
-            missing = _wait_up(lst, args.services, args.startup_s)
-            if missing:
+            missing, exited = _wait_up(lst, dict(zip(args.services, procs[1:], strict=True)), args.startup_s)
+            if exited:
                 print(
-                    f"bench latency: no status from {missing} within {args.startup_s} s (logs: {args.logs})",
+                    f"bench latency: {exited} exited at start (see {args.logs}/NAME.log); measuring without them",
                     file=sys.stderr,
                 )
+            if missing or "controller" in exited:
+                print(f"bench latency: no status from {missing or ['controller']} (logs: {args.logs})", file=sys.stderr)
                 rc = 1
             else:
                 play(session, args, c1, c2, args.warmup, 1)
@@ -247,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
                     time.sleep(0.05)
                 out = measure(lst, sent, t0, t1)
                 out.update(
+                    exited=exited,
                     size=args.size,
                     rate_hz=args.rate_hz,
                     services=args.services,

@@ -1,8 +1,8 @@
 """`uavugv demo`: the whole system that exists, live, with a one-line status and a summary at the end.
 
-Today the frame source is the camera service reading a short synthetic clip the demo writes itself (or the video
-or image folder given with `--video`). The simulator takes over as the default source by changing DEFAULT_SOURCE
-below to "sim"; everything else stays the same.
+The frame source is the simulated lab (`--source sim`, the default): the controller flies its UAV. With
+`--source camera` it is the camera service reading a short synthetic clip the demo writes itself (or the video or
+image folder given with `--video`). The status line leads with the flight: controller state, heading error, FPS.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from services.launcher.main import DEFAULT_LISTEN, Launcher, UpOptions, install_
 from services.launcher.profiles import PROFILES_FILE, ROOT, SOURCES
 
 log = logging.getLogger("demo")
-DEFAULT_SOURCE = "camera"
+DEFAULT_SOURCE = "sim"
 CLIP = ROOT / "runs" / "demo" / "synthetic.avi"
 
 
@@ -59,6 +59,23 @@ def fetch_health(url: str) -> dict[str, Any] | None:
         return None
 
 
+def flight_status(services: dict[str, Any]) -> str:
+    """The controller's state, its heading error and the frame source's FPS, e.g. `approach err=+0.42° 14.9fps`."""
+    ctl = next((v for k, v in services.items() if k.endswith("/controller") and v.get("status")), None)
+    src = next((v for k, v in services.items() if k.split("/")[-1] in SOURCES and v.get("status")), None)
+    if ctl is None:
+        return ""
+    status = ctl["status"]
+    state, _, reason = (status.get("detail") or "?").partition(": ")
+    out = [f"{state} ({reason[:40]})" if state == "hover" and reason else state]
+    err = status.get("metrics", {}).get("heading_error_deg")
+    if err is not None:
+        out.append(f"err={err:+.2f}°")
+    if src is not None and "fps" in src["status"].get("metrics", {}):
+        out.append(f"{src['status']['metrics']['fps']:.1f}fps")
+    return " ".join(out)
+
+
 def status_line(elapsed_s: float, health: dict[str, Any] | None, expected: tuple[str, ...] = ()) -> str:
     """One line: how many services are alive (of those seen and those launched), each one's state and FPS."""
     if health is None:
@@ -67,6 +84,9 @@ def status_line(elapsed_s: float, health: dict[str, Any] | None, expected: tuple
     seen = {name.split("/", 1)[1] for name in services}
     pending = [n for n in expected if n not in seen]
     parts = [f"[{elapsed_s:5.0f}s] {health['alive']}/{len(services) + len(pending)} alive"]
+    flight = flight_status(services)
+    if flight:
+        parts.append(flight)
     for name, svc in services.items():
         state = (svc["state"] or "?") if svc["alive"] else "down"
         metrics = (svc["status"] or {}).get("metrics", {})
@@ -89,6 +109,9 @@ def summary(launcher: Launcher, health: dict[str, Any] | None, elapsed_s: float)
         lines.append(f"  {child.name:<11} restarts={child.restarts} end={end}{extra}")
     if launcher.skipped:
         lines.append(f"  not built yet: {', '.join(launcher.skipped)}")
+    flight = flight_status(services)
+    if flight:
+        lines.append(f"  flight at the end: {flight}")
     return lines
 
 
@@ -96,7 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="uavugv demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--source", choices=SOURCES, default=DEFAULT_SOURCE, help="frame source service")
+    p.add_argument(
+        "--source",
+        choices=SOURCES,
+        default=None,
+        help=f"frame source service (default: {DEFAULT_SOURCE}; camera when --video is given)",
+    )
     p.add_argument(
         "--video",
         default=None,
@@ -109,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vehicle", default="uav1")
     p.add_argument("--profiles", type=Path, default=PROFILES_FILE, help="profiles file (its `all` profile runs)")
     args = p.parse_args(argv)
+    args.source = args.source or ("camera" if args.video else DEFAULT_SOURCE)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     logging.getLogger("launcher").setLevel("INFO")
 
