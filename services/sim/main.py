@@ -21,6 +21,11 @@ def _range(text: str) -> tuple[int, int]:
     return int(lo), int(hi or lo)
 
 
+def _frange(text: str) -> tuple[float, float]:
+    lo, _, hi = text.partition("-")
+    return float(lo), float(hi or lo)
+
+
 def world_config(s: SimSettings) -> WorldConfig:
     base = WorldConfig()
     c1 = msgspec.structs.replace(base.c1, width=s.width, height=s.height, fov_deg=s.fov_deg, pitch_deg=s.pitch_deg)
@@ -30,7 +35,7 @@ def world_config(s: SimSettings) -> WorldConfig:
         base, seed=s.seed, renderer=s.renderer, c1=c1, c2=c2 if s.c2 else CameraConfig(width=16, height=16),
         ugv_count=ugvs, max_ugvs=max(base.max_ugvs, ugvs[1]), obstacle_count=_range(s.obstacles),
         uav_start=(s.uav_x, s.uav_y, s.uav_z, s.uav_yaw_deg), c1_pitch_deg=(s.pitch_deg, s.pitch_deg),
-        mocap_noise_m=s.mocap_noise_m,
+        mocap_noise_m=s.mocap_noise_m, ugv_speed_mps=_frange(s.ugv_speed),
     )  # fmt: skip
 
 
@@ -43,6 +48,7 @@ class _Loop:
         self.mocap_period = 1.0 / s.mocap_rate_hz
         self.next_mocap = 0.0
         self.frames = 0
+        self.scenes = 0
         self.started = time.monotonic()
 
     def _frame(self, camera: str, tick: Tick, stamp: int) -> None:
@@ -61,6 +67,12 @@ class _Loop:
         latest = None
         for _, msg in self.cmd.drain():
             latest = msg
+        if self.s.respawn_s and self.core.world.time_s >= self.s.respawn_s * (self.scenes + 1):
+            self.scenes += 1  # UGVs drive out of view in time: a fresh scene keeps a long demo interesting
+            world = self.core.world
+            elapsed = world.time_s
+            world.reset(seed=self.s.seed + self.scenes)  # type: ignore[attr-defined]
+            world.time_s = elapsed
         tick = self.core.update(now, latest)
         if tick is not None:
             stamp = time.time_ns()

@@ -31,6 +31,8 @@ class SimSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     uav_y: Annotated[float, Meta(ge=-1e3, le=1e3)] = 0.0
     uav_z: Annotated[float, Meta(ge=0.0, le=100.0)] = 1.5
     uav_yaw_deg: Annotated[float, Meta(ge=-180.0, le=180.0)] = 0.0
+    ugv_speed: Annotated[str, Meta(pattern=r"^\d+(\.\d+)?(-\d+(\.\d+)?)?$")] = "0.2-1.0"  # m/s range
+    respawn_s: Annotated[float, Meta(ge=0.0)] = 0.0  # >0: a new scene (next seed) every this many sim seconds
     mocap_noise_m: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
     max_frames: Annotated[int, Meta(ge=0)] = 0  # 0: no limit
     duration_s: Annotated[float, Meta(ge=0.0)] = 0.0  # 0: until stopped
