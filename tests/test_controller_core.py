@@ -167,6 +167,8 @@ def test_land_needs_consecutive_confirmations_and_centres() -> None:
 def test_land_aborts_on_an_obstacle_before_the_final_descent() -> None:
     sim = Sim(pad_confirm_frames=1, land_abort_prob=0.7)
     sim.step(landing=pad(0, visible=True))
+    assert sim.step(landing=pad(0, visible=True), p=0.7).state == "land"  # not above the threshold
+    sim.step(landing=pad(0, visible=True))
     assert sim.step(landing=pad(0, visible=True), p=0.8).state == "abort"
 
 
@@ -281,6 +283,14 @@ def test_target_nearest_with_hysteresis() -> None:
     assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.024))).target_id == 1  # within the margin: keep
     assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.03))).target_id == 2
     assert sim.step(targets=((1, 10.0, 0.02),)).target_id == 1  # locked one gone: nearest again
+
+
+def test_a_new_target_is_aligned_on_before_the_approach_goes_on() -> None:
+    sim = Sim(switch_margin=0.25)
+    sim.run(3, targets=((1, 0.0, 0.02),))
+    assert sim.ctl.state == "approach"
+    cmd = sim.step(targets=((1, 0.0, 0.02), (2, 3.0, 0.05)))  # 2 is much nearer: switch, within realign_deg
+    assert cmd.target_id == 2 and cmd.state == "align"
 
 
 def test_target_by_track_id() -> None:

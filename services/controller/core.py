@@ -158,6 +158,7 @@ class Controller:
         coll = self._fresh("collision", now)
         pad = self._fresh("landing", now)
         target = self._choose(est if isinstance(est, HeadingEstimate) else None)
+        switched = target is not None and self._target_id is not None and target.track_id != self._target_id
         if target is not None:
             self._target_id = target.track_id
             self._target_seen_s = now
@@ -177,8 +178,12 @@ class Controller:
             self._enter(now, "approach")
         elif self.state == "approach" and p >= self.s.avoid_enter_prob:
             self._enter(now, "avoid")
-        elif self.state == "approach" and target is not None and abs(target.heading_deg) > self.s.realign_deg:
-            self._enter(now, "align")
+        elif (
+            self.state == "approach"
+            and target is not None
+            and (switched or abs(target.heading_deg) > self.s.realign_deg)
+        ):
+            self._enter(now, "align")  # a new target is approached only once aligned on it
         elif self.state == "avoid":
             self._clear_since = (self._clear_since or now) if p < self.s.avoid_exit_prob else None
             if self._clear_since is not None and now - self._clear_since >= self.s.avoid_clear_s:
@@ -188,7 +193,7 @@ class Controller:
         elif (
             self.state == "land"
             and self._touchdown_s is None
-            and (self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s or p >= self.s.land_abort_prob)
+            and (self._pad_seen_s is None or now - self._pad_seen_s > self.s.pad_lost_s or p > self.s.land_abort_prob)
         ):
             self._enter(now, "abort")  # pad lost, or something in the way while there is still height to climb
         elif self.state == "abort" and in_state >= self.s.abort_climb_s:

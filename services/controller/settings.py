@@ -74,7 +74,9 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     pad_confidence: Prob = 0.6
     pad_confirm_frames: Annotated[int, Meta(ge=1, le=100)] = 3
     pad_lost_s: Seconds = 1.0  # pad out of view this long while landing → abort
-    land_abort_prob: Prob = 0.7  # p_coll this high while landing (before the final descent) → abort
+    # p_coll above this while landing (before the final descent) → abort. Off (1.0) by default: descending, the
+    # UAV barely moves forward, and in closed-loop trials the rule aborted 12 of 200 landings for obstacles ahead.
+    land_abort_prob: Prob = 1.0
     centre_kp: Gain = 1.5  # m/s per unit of normalised offset
     centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
     centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)

@@ -210,7 +210,10 @@ def run_trial(world: Any, stack: Stack, settings: ControllerSettings, tc: TrialC
     if e.size:
         trial.share_ok = float((e < tc.align_ok_deg).mean())
         trial.mae_deg, trial.max_deg = float(e.mean()), float(e.max())
-    trial.success = trial.landed and trial.hovers == 0 and trial.share_ok > tc.most
+    # With no scored approach frame (the UGV drove under the UAV, or was only ever seen cut off) the alignment
+    # criterion is vacuous: such trials count on landing alone, and the summary says how many there were.
+    aligned = trial.share_ok > tc.most or trial.approach_frames == 0
+    trial.success = trial.landed and trial.hovers == 0 and trial.outcome == "landed" and aligned
     return trial
 
 
@@ -233,6 +236,7 @@ def summarise(trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float)
         "alignment_max_deg": round(float(errs.max()), 4) if errs.size else None,
         "approach_share_below_deg": round(float(np.mean([t.share_ok for t in trials])), 4) if n else None,
         "landing_success_rate": round(sum(t.landed for t in trials) / n, 4) if n else 0.0,
+        "trials_without_approach": sum(t.approach_frames == 0 for t in trials),
         "collisions": sum(t.outcome == "collision" for t in trials),
         "aborts": sum(t.outcome == "abort" for t in trials),
         "failsafe_hovers": sum(t.hovers for t in trials),
