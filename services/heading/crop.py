@@ -21,7 +21,7 @@ import numpy as np
 
 from services.heading.baseline import Camera
 from services.heading.dataset import Rows
-from services.heading.features import Normaliser, box_features
+from services.heading.features import FEATURE_SETS, Normaliser, box_features
 from services.heading.model import ModelConfig
 
 log = logging.getLogger("heading.crop")
@@ -36,9 +36,8 @@ def crops_for(
     """(N, size, size) uint8 crops of each row's box (expanded by PAD), resized; cached under runs/."""
     import cv2
 
-    key = hashlib.sha1(
-        f"{Path(data_dir).resolve()}|{size}|{PAD}|{xyxy.tobytes().hex()[:4096]}|{len(rows)}".encode()
-    ).hexdigest()[:16]
+    digest = hashlib.sha1(np.ascontiguousarray(xyxy, np.float64).tobytes() + "|".join(rows.image).encode())
+    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{size}|{PAD}|{digest.hexdigest()}".encode()).hexdigest()[:16]
     cache = (cache_dir or Path()) / f"{key}.npy"
     if cache_dir is not None and cache.exists():
         return np.load(cache)
@@ -260,3 +259,12 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
+
+
+def load_crop(path: str | Path, camera: Camera | None) -> CropModel:
+    import torch
+
+    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]))
+    net.load_state_dict(ckpt["state"])
+    return CropModel(net, Normaliser.from_dict(ckpt["normaliser"]), ckpt["features"], camera)

@@ -28,7 +28,7 @@ log = logging.getLogger("heading.eval")
 
 def evaluate(
     data: str,
-    predictor: Predictor,
+    predictor: Predictor | Path,
     splits: list[str],
     boxes: str = "truth",
     detector_weights: str | None = None,
@@ -39,24 +39,34 @@ def evaluate(
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
     xyxy, matched = boxes_for(rows, data, boxes, detector_weights)
-    x = features_for(rows, predictor.model, camera, xyxy)
-    report: dict[str, Any] = {
-        "data": data,
-        "boxes": boxes,
-        "features": predictor.model.features,
-        "members": predictor.members,
-    }
+    if isinstance(predictor, Predictor):
+        x = features_for(rows, predictor.model, camera, xyxy)
+        info: dict[str, Any] = {"features": predictor.model.features, "members": predictor.members}
+
+        def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return predictor.predict(x[keep])
+    else:  # a crop model (crop.py): it reads each box's pixels from the dataset's images
+        from services.heading.crop import crops_for, load_crop
+
+        model = load_crop(predictor, camera)
+        crops = crops_for(rows, data, xyxy)
+        info = {"features": model.features, "members": 1, "model": "crop"}
+
+        def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
+
+    report: dict[str, Any] = {"data": data, "boxes": boxes, **info}
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
         keep = in_split & rows.clean & matched
-        mean, std = predictor.predict(x[keep])
+        mean, std = predict(keep)
         true = rows.heading_deg[keep]
         entry: dict[str, Any] = metrics(mean, true)
         entry["baseline"] = metrics(baseline_heading_deg(xyxy[keep], camera), true)
         entry["occluded"] = int((in_split & rows.occluded).sum())
         entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
-        if predictor.members > 1:
+        if info["members"] > 1:
             err = np.abs(mean - true)
             entry["mean_std_deg"] = float(std.mean()) if std.size else float("nan")
             entry["within_2std"] = float(np.mean(err <= 2 * std)) if std.size else float("nan")
@@ -105,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
-    predictor = Predictor.load(args.weights or SHIPPED)
+    weights = Path(args.weights or SHIPPED)
+    predictor = weights if weights.suffix == ".pt" else Predictor.load(weights)
     splits = ["val", "test"] if args.split == "val+test" else [args.split]
     report = evaluate(
         args.data,

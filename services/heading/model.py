@@ -139,7 +139,8 @@ class Predictor:
             h = h @ w + b  # (K, N, out)
             if i < len(self.layers) - 1:
                 h = np.maximum(h, 0.0)
-        return np.asarray(self.normaliser.y_inverse(h[..., 0]), dtype=np.float64) + self.model.offset_deg(features)
+        out = np.asarray(self.normaliser.y_inverse(h[..., 0]), dtype=np.float64)
+        return np.asarray(out + self.model.offset_deg(features))
 
     def predict(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, F) -> mean (N,) and member standard deviation (N,) in degrees (zeros for one member)."""
