@@ -77,3 +77,11 @@ def test_same_output_for_any_worker_count(one_worker: Path, tmp_path: Path) -> N
         assert (tmp_path / name).read_text() == (one_worker / name).read_text(), name
     for img in sorted(one_worker.glob("images/*/*.png")):
         assert (tmp_path / img.relative_to(one_worker)).read_bytes() == img.read_bytes()
+
+
+def test_contact_sheet(one_worker: Path) -> None:
+    from services.sim.show import contact_sheet
+
+    sheet = contact_sheet(one_worker, n=6, cols=3, size=64, seed=1)
+    assert sheet.shape == (128, 192, 3) and sheet.dtype.name == "uint8"
+    assert (sheet[..., 1] > sheet[..., 0] + 100).any()  # green boxes were drawn
