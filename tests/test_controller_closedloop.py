@@ -56,3 +56,12 @@ def test_closed_loop_with_rendered_frames(capsys: pytest.CaptureFixture[str], tm
 def test_closed_loop_refuses_a_bad_controller_setting(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert cl.main(["--trials", "1", "--out", str(tmp_path), "--set", "max_vx_mps=99"]) == 2
     assert "max_vx_mps" in capsys.readouterr().err
+
+
+def test_closed_loop_over_zenoh_matches_inproc(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """The controller as a real process behind a router, stepped in lockstep on simulation time."""
+    inproc = run(capsys, tmp_path / "a", "--trials", "1", "--seed", "4", "--no-plot")
+    zenoh = run(capsys, tmp_path / "b", "--trials", "1", "--seed", "4", "--no-plot", "--transport", "zenoh")
+    assert zenoh["transport"] == "zenoh" and zenoh["success_rate"] == 1.0
+    assert zenoh["outcomes"] == inproc["outcomes"]
+    assert zenoh["alignment_mae_deg"] == pytest.approx(inproc["alignment_mae_deg"], abs=0.05)

@@ -227,7 +227,10 @@ class Controller:
         self._yaw_i = _clamp(self._yaw_i + err * dt, cap)
         # The target's bearing rate in the lab frame: the error's rate plus our own yaw rate. Fed forward, it turns
         # the UAV with a crossing target instead of waiting for the error to build up.
-        now = self._last_now or 0.0
+        # Measured between heading messages (their receipt times), not between updates: an update that reuses
+        # the last heading adds no rate information, whatever else arrived.
+        last = self._good.get("heading")
+        now = last.at_s if last is not None else (self._last_now or 0.0)
         prev = self._prev_err
         gap = now - prev[2] if prev is not None else 0.0
         if prev is not None and prev[0] == target.track_id and 0.0 < gap <= 0.5:

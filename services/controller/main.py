@@ -24,6 +24,16 @@ def _newest(inbox: Any) -> Any:
     return items[-1][1] if items else None
 
 
+def _clock(s: ControllerSettings, mono: float, got: dict[str, Any], sim: dict[str, float]) -> float | None:
+    """The controller's `now`: monotonic, or (clock=stamps, lockstep simulation) the newest input stamp seen."""
+    if s.clock == "monotonic":
+        return mono
+    stamps = [m.header.stamp_ns / 1e9 for m in got.values() if m is not None]
+    if stamps:
+        sim["now"] = max(sim.get("now", 0.0), *stamps)
+    return sim.get("now")
+
+
 def main(argv: list[str] | None = None) -> int:
     settings = load_settings(ControllerSettings, "controller", argv, description=__doc__)
     ctl = Controller(settings)
@@ -34,18 +44,25 @@ def main(argv: list[str] | None = None) -> int:
         }
         pub = node.publisher("cmd_vel")
         due = {"next": 0.0}
+        sim: dict[str, float] = {}
         with LiveConfig(node.session, node.vehicle, "controller", settings, ctl.configure, node.wake) as live:
 
-            def step(now: float) -> None:
+            def step(mono: float) -> None:
                 if live.serve():
                     log.info("settings changed: %s", live.settings)
                 got = {name: _newest(box) for name, box in inboxes.items()}
                 for name, msg in got.items():
                     if msg is not None:
-                        node.freshness.seen(name, now)
+                        node.freshness.seen(name, mono)
+                now = _clock(ctl.s, mono, got, sim)
+                if now is None:
+                    return
                 cmd = ctl.update(now, got["heading"], got["collision"], got["landing"])
                 s = ctl.s
-                if now < due["next"] and not (s.publish_on_input and got["heading"] is not None):
+                fresh_heading = got["heading"] is not None
+                if s.clock == "stamps" and not fresh_heading:
+                    return  # lockstep: one command per heading, none from a heartbeat
+                if now < due["next"] and not (s.publish_on_input and fresh_heading):
                     return
                 due["next"] = now + 1.0 / s.rate_hz
                 pub.put(

@@ -139,11 +139,16 @@ def _touchdown(world: Any) -> tuple[bool, float]:
     return best
 
 
-def run_trial(world: Any, stack: Stack, settings: ControllerSettings, tc: TrialConfig, seed: int) -> Trial:
+def run_trial(
+    world: Any, stack: Stack, settings: ControllerSettings, tc: TrialConfig, seed: int, link: Any | None = None
+) -> Trial:
+    """One trial. `link` (a zenoh_loop.ZenohController) puts the controller in its own process over Zenoh."""
     scene = new_scene(world, tc, seed)
     trial = Trial(seed=seed, ugvs=len(scene.ugvs), obstacles=len(scene.obstacles))
     ctl = Controller(settings, now_s=0.0)
     stack.reset(seed)
+    if link is not None:
+        link.new_trial()
     dt = 1.0 / tc.fps
     tr: dict[str, list[float]] = {k: [] for k in ("t", "err_true", "err_pred", "dist", "z", "vx", "yaw_rate")}
     last_state = ""
@@ -157,8 +162,13 @@ def run_trial(world: Any, stack: Stack, settings: ControllerSettings, tc: TrialC
         img2, boxes2 = _camera(world, "c2", render2) if _c2_may_see_a_pad(world) else (None, [])
         t1 = time.perf_counter()
         landing = stack.c2(world, img2, boxes2, k)
-        cmd = ctl.update(now, est, risk, landing)
-        trial.latency_ms.append((t_c1 + time.perf_counter() - t1) * 1000.0)
+        if link is None:
+            cmd = ctl.update(now, est, risk, landing)
+            trial.latency_ms.append((t_c1 + time.perf_counter() - t1) * 1000.0)
+        else:
+            t_c2 = time.perf_counter() - t1
+            cmd, exchange_s = link.decide(now, est, risk, landing, k)
+            trial.latency_ms.append((t_c1 + t_c2 + exchange_s) * 1000.0)
         name = _target_name(cmd, est, dets)
         truth = {t.name: t for t in world.truth()}
         in_view = {b.name: b for b in boxes if b.kind == "ugv" and not b.cut_off}
@@ -217,7 +227,9 @@ def run_trial(world: Any, stack: Stack, settings: ControllerSettings, tc: TrialC
     return trial
 
 
-def summarise(trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float) -> dict[str, Any]:
+def summarise(
+    trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float, transport: str = "inproc"
+) -> dict[str, Any]:
     errs = np.concatenate([np.asarray(t.errors) for t in trials]) if trials else np.zeros(0)
     lat = np.concatenate([np.asarray(t.latency_ms) for t in trials]) if trials else np.zeros(0)
     det = np.asarray(stack.det_ms)
@@ -249,7 +261,7 @@ def summarise(trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float)
         "detector_ms_p50": pct(det, 50),
         "inputs": dict(stack.sources),
         "input_notes": dict(stack.notes),
-        "transport": "inproc",
+        "transport": transport,
         "heading_noise_deg": stack.heading_noise_deg,
         "trial_config": asdict(tc),
         "wall_s": round(wall_s, 1),
@@ -305,9 +317,6 @@ def controller_settings(pairs: list[str]) -> ControllerSettings:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if args.transport == "zenoh":
-        print("uavugv eval closed-loop: --transport zenoh is not built yet; use inproc", file=sys.stderr)
-        return 2
     try:
         settings = controller_settings(args.set)
     except ValueError as exc:
@@ -326,9 +335,14 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     trials: list[Trial] = []
     world = make_world(tc, args.seed)
+    link = None
+    if args.transport == "zenoh":
+        from services.evaluate.zenoh_loop import ZenohController
+
+        link = ZenohController(settings, Path(args.out) / "logs")
     try:
         for i in range(args.trials):
-            trials.append(run_trial(world, stack, settings, tc, args.seed + i))
+            trials.append(run_trial(world, stack, settings, tc, args.seed + i, link))
             t = trials[-1]
             print(
                 f"trial {i + 1}/{args.trials} seed {t.seed}: {t.outcome} success={t.success} "
@@ -338,7 +352,9 @@ def main(argv: list[str] | None = None) -> int:
             )
     finally:
         world.close()
-    summary = summarise(trials, stack, tc, time.monotonic() - t0)
+        if link is not None:
+            link.close()
+    summary = summarise(trials, stack, tc, time.monotonic() - t0, args.transport)
     summary["controller"] = msgspec.to_builtins(settings)
     from services.evaluate.report import write_report
 
