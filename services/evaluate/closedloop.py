@@ -260,6 +260,7 @@ def summarise(
         "frame_to_command_ms_p99": pct(lat, 99),
         "detector_ms_p50": pct(det, 50),
         "inputs": dict(stack.sources),
+        "weights": dict(stack.weights),
         "input_notes": dict(stack.notes),
         "transport": transport,
         "heading_noise_deg": stack.heading_noise_deg,
@@ -293,6 +294,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         help="auto: render a camera only when a model reads it (truth inputs come from geometry)",
     )
     p.add_argument("--inputs", default="", help="force sources, e.g. detector=truth,collision=model")
+    p.add_argument("--weights", default="", help="checkpoints instead of the shipped ones: heading=RUN/heading.json")
     p.add_argument(
         "--heading-noise-deg",
         type=float,
@@ -331,7 +333,8 @@ def main(argv: list[str] | None = None) -> int:
         render=args.render,
     )
     want = dict(kv.split("=", 1) for kv in args.inputs.split(",") if kv)
-    stack = Stack(want=want, heading_noise_deg=args.heading_noise_deg)
+    weights = dict(kv.split("=", 1) for kv in args.weights.split(",") if kv)
+    stack = Stack(want=want, heading_noise_deg=args.heading_noise_deg, weights=weights)
     t0 = time.monotonic()
     trials: list[Trial] = []
     world = make_world(tc, args.seed)

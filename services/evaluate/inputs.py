@@ -17,6 +17,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -72,6 +73,7 @@ class Stack:
     corridor_m: float = 2.0
     corridor_half_m: float = 0.55
     heading_noise_deg: float = 0.0  # Gaussian noise on truth headings: a stand-in for a model's error
+    weights: dict[str, str] = field(default_factory=dict)  # per input, a checkpoint instead of the shipped one
     sources: dict[str, Source] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)
     det_ms: list[float] = field(default_factory=list)
@@ -98,33 +100,38 @@ class Stack:
     def _load_detector(self) -> Any:
         from services.detector.infer import DEFAULT_ONNX, Detector
 
-        if not DEFAULT_ONNX.exists():
+        path = self.weights.get("detector")
+        if path is None and not DEFAULT_ONNX.exists():
             raise FileNotFoundError(f"no shipped detector weights at {DEFAULT_ONNX}")
-        return Detector(threads=1)
+        return Detector(path, threads=1)
 
     def _load_heading(self) -> Any:
         from services.heading.core import SHIPPED, HeadingCore
         from services.heading.settings import HeadingSettings
 
-        if not SHIPPED.exists():
+        path = self.weights.get("heading")
+        if path is None and not SHIPPED.exists():
             raise FileNotFoundError(f"no shipped heading weights at {SHIPPED}")
-        HeadingCore.from_settings(HeadingSettings())  # fails here, not mid-trial, when the weights do not load
-        return lambda: HeadingCore.from_settings(HeadingSettings())
+        settings = HeadingSettings(weights=path)
+        HeadingCore.from_settings(settings)  # fails here, not mid-trial, when the weights do not load
+        return lambda: HeadingCore.from_settings(settings)
 
     def _load_collision(self) -> Any:
         from services.collision.infer import DEFAULT_WEIGHTS, TorchPredictor
 
-        if not DEFAULT_WEIGHTS.exists():
-            raise FileNotFoundError(f"no shipped collision weights at {DEFAULT_WEIGHTS}")
-        return TorchPredictor(DEFAULT_WEIGHTS)
+        path = self.weights.get("collision") or DEFAULT_WEIGHTS
+        if not Path(path).exists():
+            raise FileNotFoundError(f"no collision weights at {path}")
+        return TorchPredictor(path)
 
     def _load_landing(self) -> Any:
         from services.landing.infer import DEFAULT_WEIGHTS, make_estimator
 
-        if not DEFAULT_WEIGHTS.exists():
-            raise FileNotFoundError(f"no shipped landing weights at {DEFAULT_WEIGHTS}")
-        backend = "onnx" if DEFAULT_WEIGHTS.with_suffix(".onnx").exists() else "torch"
-        return make_estimator("learned", DEFAULT_WEIGHTS, backend=backend, threads=1)
+        path = Path(self.weights.get("landing") or DEFAULT_WEIGHTS)
+        if not path.exists():
+            raise FileNotFoundError(f"no landing weights at {path}")
+        backend = "onnx" if path.with_suffix(".onnx").exists() else "torch"
+        return make_estimator("learned", path, backend=backend, threads=1)
 
     def reset(self, seed: int = 0) -> None:
         """A new trial: trackers and filters start empty."""
