@@ -50,7 +50,7 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     target_lost_s: Seconds = 1.0  # no target for this long → search
 
     # Search: a slow yaw scan, optionally drifting forward along a default path.
-    search_yaw_rate_radps: Annotated[float, Meta(ge=-5.0, le=5.0)] = 0.3
+    search_yaw_rate_radps: Annotated[float, Meta(ge=-5.0, le=5.0)] = 0.5  # a turn in 12.6 s
     search_vx_mps: Speed = 0.0
 
     # Align and approach: yaw-rate P control on the predicted heading.

@@ -17,6 +17,7 @@ import argparse
 import json
 import logging
 import math
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -342,6 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.transport == "zenoh":
         from services.evaluate.zenoh_loop import ZenohController
 
+        # SIGTERM unwinds through `finally`, so the router and controller processes are stopped with us.
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
         link = ZenohController(settings, Path(args.out) / "logs")
     try:
         for i in range(args.trials):
