@@ -24,7 +24,7 @@ from typing import Any
 
 import msgspec
 
-from schemas.messages import CollisionRisk, HeadingEstimate, LandingStatus, Struct
+from schemas.messages import CollisionRisk, Header, HeadingEstimate, LandingStatus, Struct
 from schemas.topics import topic
 from services.controller.core import Command
 from services.controller.settings import ControllerSettings
@@ -120,7 +120,27 @@ class ZenohController:
             if time.monotonic() > deadline or self.proc.poll() is not None:
                 raise RuntimeError(f"the controller process did not come up (see {self.logs}/controller.log)")
             time.sleep(0.02)
-        self.cmds.clear()
+        self._handshake(deadline)
+
+    def _handshake(self, deadline: float) -> None:
+        """Frame 0, all inputs marked invalid, until its command (a hover) comes back: every route works both
+        ways before the trial's first real frame, which would otherwise risk meeting a half-declared route."""
+        h = Header(stamp_ns=0, seq=0, source="closedloop", valid=False)
+        probe = [
+            ("landing", LandingStatus(header=h, frame_seq=0, pad_visible=False, confidence=0.0)),
+            ("collision", CollisionRisk(header=h, frame_seq=0, probability=1.0, steering=0.0)),
+            ("heading", HeadingEstimate(header=h, frame_seq=0)),
+        ]
+        while time.monotonic() < deadline:
+            for name, msg in probe:
+                self.pubs[name].put(encode(msg))
+            retry = time.monotonic() + 0.25
+            while time.monotonic() < retry:
+                if self.cmds:
+                    self.cmds.clear()  # the hover for frame 0: the loop is closed
+                    return
+                time.sleep(0.002)
+        raise RuntimeError("the controller process never answered")
 
     def decide(
         self, now: float, est: HeadingEstimate, risk: CollisionRisk, landing: LandingStatus, k: int
