@@ -34,6 +34,19 @@ def _clock(s: ControllerSettings, mono: float, got: dict[str, Any], sim: dict[st
     return sim.get("now")
 
 
+def _lockstep_frame(s: ControllerSettings, got: dict[str, Any], pending: dict[str, Any]) -> dict[str, Any] | None:
+    """clock=stamps: hold inputs until every required one carries the same frame_seq (messages on different keys
+    may arrive in any order), then hand that frame over whole: one update and one command per frame, as inproc."""
+    for name, msg in got.items():
+        if msg is not None:
+            pending[name] = msg
+    seqs = {pending[n].frame_seq for n in s.require if n in pending}
+    if len(seqs) != 1 or any(n not in pending for n in s.require):
+        return None
+    frame = {n: pending.pop(n, None) for n in ("heading", "collision", "landing")}
+    return frame
+
+
 def main(argv: list[str] | None = None) -> int:
     settings = load_settings(ControllerSettings, "controller", argv, description=__doc__)
     ctl = Controller(settings)
@@ -45,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         pub = node.publisher("cmd_vel")
         due = {"next": 0.0}
         sim: dict[str, float] = {}
+        pending: dict[str, Any] = {}
         with LiveConfig(node.session, node.vehicle, "controller", settings, ctl.configure, node.wake) as live:
 
             def step(mono: float) -> None:
@@ -54,15 +68,18 @@ def main(argv: list[str] | None = None) -> int:
                 for name, msg in got.items():
                     if msg is not None:
                         node.freshness.seen(name, mono)
-                now = _clock(ctl.s, mono, got, sim)
+                s = ctl.s
+                if s.clock == "stamps":
+                    frame = _lockstep_frame(s, got, pending)
+                    if frame is None:
+                        return  # lockstep: a frame is complete when every required input of it is in
+                    got = frame
+                now = _clock(s, mono, got, sim)
                 if now is None:
                     return
                 cmd = ctl.update(now, got["heading"], got["collision"], got["landing"])
-                s = ctl.s
                 fresh_heading = got["heading"] is not None
-                if s.clock == "stamps" and not fresh_heading:
-                    return  # lockstep: one command per heading, none from a heartbeat
-                if now < due["next"] and not (s.publish_on_input and fresh_heading):
+                if s.clock != "stamps" and now < due["next"] and not (s.publish_on_input and fresh_heading):
                     return
                 due["next"] = now + 1.0 / s.rate_hz
                 pub.put(

@@ -33,8 +33,9 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     require: list[InputName] = msgspec.field(default_factory=lambda: ["heading", "collision", "landing"])
     enabled: bool = True  # false: an operator hold, hover until set back
     duration_s: Annotated[float, Meta(gt=0.0, le=1e6)] | None = None  # run this long, then exit (tests, demo)
-    # monotonic: the controller's own clock (flight). stamps: the newest input's header stamp, for a lockstep
-    # simulation whose time is not wall time; the failsafe then runs on that time, and there is no heartbeat.
+    # monotonic: the controller's own clock (flight). stamps: for a lockstep simulation whose time is not wall
+    # time — the newest input stamp is `now`, a frame is handled once every required input of it (same frame_seq)
+    # is in, one command per frame, no heartbeat; the failsafe runs on that time.
     clock: Literal["monotonic", "stamps"] = "monotonic"
 
     # Output limits (applied to every command, whatever the state).
