@@ -194,6 +194,11 @@ def measure(lst: Listener, sent: dict[int, float], t_start: float, t_end: float)
             first_cmd[m.frame_seq] = t
     lat = np.array([first_cmd[k] - sent[k] for k in first_cmd]) * 1000.0
     det = [(t, m) for t, m in lst.decoded("detections") if t >= t_start]
+    first_det: dict[int, float] = {}
+    for t, m in det:
+        if m.frame_seq in sent and m.frame_seq not in first_det:
+            first_det[m.frame_seq] = t
+    det_lat = np.array([first_det[k] - sent[k] for k in first_det]) * 1000.0
     det_ms = np.array([m.latency_ms for _, m in det if m.header.valid and m.frame_seq in sent])
     valid = {}
     for name in WATCH:
@@ -207,6 +212,8 @@ def measure(lst: Listener, sent: dict[int, float], t_start: float, t_end: float)
     return {
         "frame_to_command_ms_p50": pct(lat, 50),
         "frame_to_command_ms_p99": pct(lat, 99),
+        "frame_to_detections_ms_p50": pct(det_lat, 50),  # frame put → its Detections back (valid or not)
+        "frame_to_detections_ms_p99": pct(det_lat, 99),
         "detector_ms_p50": pct(det_ms, 50),
         "detector_ms_p99": pct(det_ms, 99),
         "offered_fps": round(len(sent) / window, 2),
