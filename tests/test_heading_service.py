@@ -105,3 +105,27 @@ def test_service_over_zenoh(router: str, tmp_path: Path) -> None:
             proc.wait()
             raise
     assert rc == 0
+
+
+def test_core_uses_the_crop_model_when_the_frame_is_at_hand(tmp_path: Path) -> None:
+    from services.heading import crop
+    from services.heading.baseline import Camera
+    from services.heading.dataset import load_rows
+    from services.heading.synth import render, ugv_corners, write
+
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "img", generate(40, 7, cam), cam, 60.0, images=True)
+    rows = load_rows(data)
+    crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None)
+    model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "geo", cam, epochs=1, width=8)
+    ckpt = crop.save_crop(model, tmp_path / "c.pt", 8, {})
+    settings = HeadingSettings(weights=str(small_model(tmp_path / "h.json")), crop_weights=str(ckpt))
+    core = HeadingCore.from_settings(settings)
+    image = render(cam, ugv_corners(4.0, 0.8, 0.3), 0)
+    b = [float(v) for v in np.argwhere(image > 150)[:, ::-1].min(0)] + [
+        float(v) for v in np.argwhere(image > 150)[:, ::-1].max(0)
+    ]
+    for k in range(3):
+        out = core.update(detections(k, [b]), now_s=k * 0.033, image=image if k != 1 else None)
+    assert core.crop_used == 2 and core.crop_fallback == 1
+    assert len(out.targets) == 1 and np.isfinite(out.targets[0].heading_deg)

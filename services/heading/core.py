@@ -8,9 +8,11 @@ arrive marked invalid, make the estimate invalid.
 
 from __future__ import annotations
 
+import importlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,6 +48,9 @@ class HeadingCore:
     last_stamp_ns: int = 0
     frames: int = 0
     ann_ms_ema: float = 0.0
+    crop_used: int = 0  # frames whose headings came from the crop model
+    crop_fallback: int = 0  # frames with a crop model but no matching image: the box model instead
+    _crop: Any = None
 
     def __post_init__(self) -> None:
         s = self.settings
@@ -74,8 +79,9 @@ class HeadingCore:
         s = self.settings
         return Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
 
-    def update(self, det: Detections, now_s: float) -> Output:
-        """One detector frame -> the targets seen in it (smoothed headings, stable track IDs)."""
+    def update(self, det: Detections, now_s: float, image: np.ndarray | None = None) -> Output:
+        """One detector frame -> the targets seen in it (smoothed headings, stable track IDs). `image`: that
+        frame's grayscale pixels, used only by a crop model."""
         self.frames += 1
         self.last_seen_s = now_s
         self.last_valid = det.header.valid
@@ -89,10 +95,7 @@ class HeadingCore:
             return Output([], det.header.valid, det.frame_seq, det.header.stamp_ns)
         t0 = time.perf_counter()
         xyxy = np.array([t.box for t in tracks])
-        x = box_features(
-            xyxy, det.width, det.height, self.predictor.model.features, self._camera(det.width, det.height)
-        )
-        mean, std = self.predictor.predict(x)
+        mean, std = self._predict(xyxy, det, image)
         ann_ms = (time.perf_counter() - t0) * 1000
         self.ann_ms_ema = ann_ms if self.frames == 1 else 0.9 * self.ann_ms_ema + 0.1 * ann_ms
         t_s = det.header.stamp_ns / 1e9
@@ -113,6 +116,31 @@ class HeadingCore:
                 )
             )
         return Output(out, det.header.valid, det.frame_seq, det.header.stamp_ns, ann_ms)
+
+    def _crop_model(self, width: int, height: int) -> Any:
+        """The crop model (crop.py, torch), loaded on first use; imported by name so the box-only path never
+        needs torch."""
+        if self._crop is None and self.settings.crop_weights:
+            s = self.settings
+            camera = Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
+            self._crop = importlib.import_module("services.heading.crop").load_crop(s.crop_weights, camera)
+        return self._crop
+
+    def _predict(self, xyxy: np.ndarray, det: Detections, image: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        crop_model = self._crop_model(det.width, det.height) if self.settings.crop_weights else None
+        if crop_model is not None and image is not None and image.shape[:2] == (det.height, det.width):
+            mod = importlib.import_module("services.heading.crop")
+            crops = np.stack([mod.crop_box(image, b) for b in xyxy])
+            n = len(xyxy)
+            size = mod.ImageSize(np.full(n, float(det.width)), np.full(n, float(det.height)))
+            self.crop_used += 1
+            return np.asarray(crop_model.predict(crops, xyxy, size), float), np.zeros(n)
+        if crop_model is not None:
+            self.crop_fallback += 1
+        x = box_features(
+            xyxy, det.width, det.height, self.predictor.model.features, self._camera(det.width, det.height)
+        )
+        return self.predictor.predict(x)
 
     def stale(self, now_s: float) -> bool:
         return self.last_seen_s is None or now_s - self.last_seen_s > self.settings.stale_age_s

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,27 @@ log = logging.getLogger("heading.crop")
 SIZE = 48
 PAD = 0.15  # context around the box, as a share of its size
 CACHE = Path("runs/heading_crop_cache")  # crops are keyed by dataset path and boxes
+
+
+@dataclass
+class ImageSize:
+    """Per-box image width and height: what the crop model needs from a dataset's rows (Rows has both)."""
+
+    width: np.ndarray
+    height: np.ndarray
+
+
+def crop_box(img: np.ndarray, box: np.ndarray, size: int = SIZE) -> np.ndarray:
+    """One box's (size, size) uint8 crop, expanded by PAD and clipped to the image; zeros when degenerate."""
+    import cv2
+
+    x1, y1, x2, y2 = (float(v) for v in box)
+    pw, ph = PAD * (x2 - x1) + 2, PAD * (y2 - y1) + 2
+    a, b = int(max(math.floor(x1 - pw), 0)), int(max(math.floor(y1 - ph), 0))
+    c, d = int(min(math.ceil(x2 + pw), img.shape[1])), int(min(math.ceil(y2 + ph), img.shape[0]))
+    if c - a < 2 or d - b < 2:
+        return np.zeros((size, size), np.uint8)
+    return np.asarray(cv2.resize(img[b:d, a:c], (size, size), interpolation=cv2.INTER_AREA), np.uint8)
 
 
 def crops_for(
@@ -51,12 +73,7 @@ def crops_for(
             if img is None:
                 raise FileNotFoundError(f"cannot read {current} under {data_dir}")
         assert img is not None
-        x1, y1, x2, y2 = xyxy[i]
-        pw, ph = PAD * (x2 - x1) + 2, PAD * (y2 - y1) + 2
-        a, b = int(max(math.floor(x1 - pw), 0)), int(max(math.floor(y1 - ph), 0))
-        c, d = int(min(math.ceil(x2 + pw), img.shape[1])), int(min(math.ceil(y2 + ph), img.shape[0]))
-        if c - a >= 2 and d - b >= 2:
-            out[i] = cv2.resize(img[b:d, a:c], (size, size), interpolation=cv2.INTER_AREA)
+        out[i] = crop_box(img, xyxy[i], size)
     if cache_dir is not None:
         cache_dir.mkdir(parents=True, exist_ok=True)
         np.save(cache, out)
@@ -105,13 +122,14 @@ class CropModel:
     def __init__(self, net: Any, norm: Normaliser, features: str, camera: Camera | None) -> None:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
 
-    def _raw(self, xyxy: np.ndarray, rows: Rows) -> np.ndarray:
+    def _raw(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
         return box_features(xyxy, rows.width, rows.height, self.features, self.camera)
 
-    def _box(self, xyxy: np.ndarray, rows: Rows) -> np.ndarray:
+    def _box(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
         return self.norm.x(self._raw(xyxy, rows))
 
-    def predict(self, crops: np.ndarray, xyxy: np.ndarray, rows: Rows, tta: bool = True) -> np.ndarray:
+    def predict(self, crops: np.ndarray, xyxy: np.ndarray, rows: Rows | ImageSize, tta: bool = True) -> np.ndarray:
+        """(N, S, S) crops and their (N, 4) boxes -> (N,) degrees."""
         import torch
 
         self.net.eval()
@@ -187,8 +205,6 @@ def main(argv: list[str] | None = None) -> int:
     import json
     import time
 
-    import torch
-
     from services.heading.baseline import camera_for_dataset
     from services.heading.dataset import load_rows
     from services.heading.features import NEEDS_CAMERA
@@ -238,18 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         report[split] = metrics(model.predict(crops[m], xyxy[m], rows.take(m)), rows.heading_deg[m])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.save(
-        {
-            "state": model.net.state_dict(),
-            "normaliser": model.norm.to_dict(),
-            "features": args.features,
-            "width": args.width,
-            "size": SIZE,
-            "pad": PAD,
-            "metrics": report,
-        },
-        out / "heading_crop.pt",
-    )
+    save_crop(model, out / "heading_crop.pt", args.width, report)
     (out / "train.json").write_text(json.dumps(report, indent=2))
     print(json.dumps(report))
     return 0
@@ -259,6 +264,15 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
+
+
+def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str, Any]) -> Path:
+    import torch
+
+    ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
+            "width": width, "size": SIZE, "pad": PAD, "metrics": metrics}  # fmt: skip
+    torch.save(ckpt, str(path))
+    return Path(path)
 
 
 def load_crop(path: str | Path, camera: Camera | None) -> CropModel:

@@ -7,8 +7,11 @@ end to end; when they stop for `stale_age_s` the service keeps publishing, marke
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 
-from schemas.messages import HeadingEstimate
+import numpy as np
+
+from schemas.messages import Frame, HeadingEstimate
 from services.heading.core import HeadingCore, Output
 from services.heading.settings import HeadingSettings
 from services.runtime import Node, load_settings
@@ -34,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     with Node("heading", settings) as node:
         inbox = node.subscribe("detections", max_age_s=settings.stale_age_s)
+        # A crop model needs each detection's own frame: keep the last few C1 frames by sequence number.
+        frames = node.subscribe("frame_c1", newest_only=False) if settings.crop_weights else None
+        recent: OrderedDict[int, np.ndarray] = OrderedDict()
         pub = node.publisher("heading")
         node.metrics.update(
             {
@@ -54,12 +60,20 @@ def main(argv: list[str] | None = None) -> int:
             )
 
         def step(now: float) -> None:
+            for _, frame in frames.drain() if frames is not None else []:
+                image = _pixels(frame)
+                if image is not None:
+                    recent[frame.header.seq] = image
+                while len(recent) > settings.frame_buffer:
+                    recent.popitem(last=False)
             for _, det in inbox.drain():
                 node.freshness.seen("detections", now)
-                publish(core.update(det, now))
+                publish(core.update(det, now, recent.get(det.frame_seq)))
                 state["frames"] += 1
             node.metrics["ann_ms"] = core.ann_ms_ema
             node.metrics["tracks"] = float(len(core.tracker.tracks))
+            if settings.crop_weights:
+                node.metrics["crop_used"], node.metrics["crop_fallback"] = core.crop_used, core.crop_fallback
             node.detail = f"{state['frames']} frames, {len(core.tracker.tracks)} tracks"
             if now >= state["next_idle"]:
                 state["next_idle"] = now + 1.0 / settings.tick_hz
@@ -71,3 +85,14 @@ def main(argv: list[str] | None = None) -> int:
 
         node.spin(step, period_s=1.0 / settings.tick_hz, duration_s=settings.duration_s)
     return 0
+
+
+def _pixels(frame: Frame) -> np.ndarray | None:
+    if frame.encoding == "mono8" and len(frame.data) == frame.width * frame.height:
+        return np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width)
+    if frame.encoding == "jpeg":
+        import cv2
+
+        image = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        return None if image is None else np.asarray(image)
+    return None
