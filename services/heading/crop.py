@@ -121,8 +121,14 @@ def offset(features: str, box: np.ndarray) -> np.ndarray:
 class CropModel:
     def __init__(self, net: Any, norm: Normaliser, features: str, camera: Camera | None) -> None:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
+        self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
 
     def _raw(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
+        if self.cameras is not None and self.features == "geo":
+            w, h = rows.width, rows.height
+            return np.concatenate(
+                [box_features(xyxy[i], w[i], h[i], self.features, c) for i, c in enumerate(self.cameras)]
+            )
         return box_features(xyxy, rows.width, rows.height, self.features, self.camera)
 
     def _box(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:

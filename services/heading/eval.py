@@ -12,13 +12,15 @@ import argparse
 import json
 import logging
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from services.heading.baseline import baseline_heading_deg, camera_for_dataset
-from services.heading.dataset import load_rows
+from services.heading.baseline import Camera, baseline_heading_deg, camera_for_dataset
+from services.heading.dataset import Rows, load_rows
+from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, boxes_for, features_for, metrics
 
@@ -39,8 +41,16 @@ def evaluate(
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
     xyxy, matched = boxes_for(rows, data, boxes, detector_weights)
+    cams = row_cameras(rows, camera)
+    if cams is None:
+        baseline = baseline_heading_deg(xyxy, camera)
+    else:  # a varied-pose dataset: every row has its own pitch and height, and calibrated users know them
+        baseline = np.array([baseline_heading_deg(xyxy[i], c)[0] for i, c in enumerate(cams)])
     if isinstance(predictor, Predictor):
         x = features_for(rows, predictor.model, camera, xyxy)
+        if cams is not None and predictor.model.features in NEEDS_CAMERA:
+            f = predictor.model.features
+            x = np.concatenate([box_features(xyxy[i], rows.width[i], rows.height[i], f, c) for i, c in enumerate(cams)])
         info: dict[str, Any] = {"features": predictor.model.features, "members": predictor.members}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -53,16 +63,17 @@ def evaluate(
         info = {"features": model.features, "members": 1, "model": "crop"}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            model.cameras = None if cams is None else [cams[i] for i in np.flatnonzero(keep)]
             return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
 
-    report: dict[str, Any] = {"data": data, "boxes": boxes, **info}
+    report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
         keep = in_split & rows.clean & matched
         mean, std = predict(keep)
         true = rows.heading_deg[keep]
         entry: dict[str, Any] = metrics(mean, true)
-        entry["baseline"] = metrics(baseline_heading_deg(xyxy[keep], camera), true)
+        entry["baseline"] = metrics(baseline[keep], true)
         entry["occluded"] = int((in_split & rows.occluded).sum())
         entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
@@ -74,6 +85,14 @@ def evaluate(
         if plots is not None and split == ("test" if "test" in splits else splits[0]):
             report["plots"] = draw(plots, split, mean, true)
     return report
+
+
+def row_cameras(rows: Rows, camera: Camera) -> list[Camera] | None:
+    """One camera per row when the dataset's pose varies (frames.csv `pitch_deg`, `uav_z`), else None."""
+    pitch, z = rows.extra.get("pitch_deg"), rows.extra.get("uav_z")
+    if pitch is None or z is None or (np.ptp(pitch) < 1e-6 and np.ptp(z) < 1e-6):
+        return None
+    return [replace(camera, pitch_deg=float(p), height_m=float(h)) for p, h in zip(pitch, z, strict=True)]
 
 
 def draw(out: Path, split: str, pred: np.ndarray, true: np.ndarray) -> list[str]:
