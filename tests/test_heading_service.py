@@ -129,3 +129,47 @@ def test_core_uses_the_crop_model_when_the_frame_is_at_hand(tmp_path: Path) -> N
         out = core.update(detections(k, [b]), now_s=k * 0.033, image=image if k != 1 else None)
     assert core.crop_used == 2 and core.crop_fallback == 1
     assert len(out.targets) == 1 and np.isfinite(out.targets[0].heading_deg)
+
+
+def test_service_uses_frames_for_the_crop_model_over_zenoh(router: str, tmp_path: Path) -> None:
+    from schemas.messages import Frame, ServiceStatus
+    from services.heading import crop
+    from services.heading.baseline import Camera
+    from services.heading.dataset import load_rows
+    from services.heading.synth import render, ugv_corners, write
+
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "img", generate(30, 8, cam), cam, 60.0, images=True)
+    rows = load_rows(data)
+    crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None)
+    ckpt = crop.save_crop(crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, 1, width=8),
+                          tmp_path / "c.pt", 8, {})  # fmt: skip
+    image = render(cam, ugv_corners(4.0, 0.8, 0.3), 0)
+    ys, xs = np.nonzero(image > 150)
+    box = [float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())]
+    proc = uavugv("run", "heading", "--connect", router, "--weights", str(small_model(tmp_path / "h.json")),
+                  "--crop-weights", str(ckpt), "--status-period-s", "0.2",
+                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        with Node("test", NodeSettings(connect=[router]), install_signals=False) as node:
+            status = node.subscribe("status")
+            frames, dets = node.publisher("frame_c1"), node.publisher("detections")
+            seq = {"n": 0}
+
+            def pump() -> bool:
+                k = seq["n"]
+                seq["n"] += 1
+                frames.put(Frame(header=Header(stamp_ns=1_000_000_000 + k, seq=k, source="camera"), camera="c1",
+                                 width=640, height=640, encoding="mono8", data=image.tobytes()))  # fmt: skip
+                dets.put(detections(k, [box]))
+                got: list[ServiceStatus] = [m for _, m in status.drain() if m.service == "heading"]
+                return any(m.metrics.get("crop_used", 0) >= 1 for m in got)
+
+            wait_until(pump, 60, "the heading service to use the crop model")
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
