@@ -18,8 +18,7 @@ from services.detector.model import YOLO, config_for
 def tiny_weights(tmp_path: Path) -> tuple[Path, Path]:
     torch.manual_seed(0)
     model = YOLO(config_for("tiny")).eval()
-    ckpt = save_checkpoint(tmp_path / "tiny.pt", "detector", model.state_dict(), model.cfg.to_dict(),
-                           {"imgsz": 64}, {})
+    ckpt = save_checkpoint(tmp_path / "tiny.pt", "detector", model.state_dict(), model.cfg.to_dict(), {"imgsz": 64}, {})
     onnx_path = export_onnx(model, 64, tmp_path / "tiny.onnx")
     return ckpt, onnx_path
 
@@ -32,6 +31,9 @@ def test_onnx_matches_pytorch(tiny_weights: tuple[Path, Path]) -> None:
     a, b = t.forward(x), o.forward(x)
     assert a.shape == b.shape == (3, 3 * (64 + 16 + 4), 6)
     np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3)
+    # The input size is dynamic too: the shipped file runs at any multiple of 32 (the frontier in the model card).
+    x96 = np.random.default_rng(2).random((1, 1, 96, 128), dtype=np.float32)
+    np.testing.assert_allclose(t.forward(x96), o.forward(x96), rtol=1e-3, atol=1e-3)
     frame = (np.random.default_rng(1).random((120, 200)) * 255).astype(np.uint8)
     t.conf = o.conf = 0.0
     t.iou = o.iou = 1.0  # no suppression: near-ties in a random net must not decide the comparison

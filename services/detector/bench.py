@@ -37,17 +37,25 @@ def _frame(data: str | None) -> np.ndarray:
 def _time(fn: Any, frame: np.ndarray, n: int, warmup: int) -> dict[str, float]:
     for _ in range(warmup):
         fn([frame])
-    ts = []
+    ts, cpu = [], []
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn([frame])
         ts.append((time.perf_counter() - t0) * 1e3)
-    return {"p50_ms": round(float(np.percentile(ts, 50)), 2), "p99_ms": round(float(np.percentile(ts, 99)), 2),
-            "mean_ms": round(float(np.mean(ts)), 2), "n": n}
+        cpu.append((time.process_time() - c0) * 1e3)
+    # CPU time (all threads) next to wall time: on a shared machine the wall time includes waiting for a core.
+    return {
+        "p50_ms": round(float(np.percentile(ts, 50)), 2),
+        "p99_ms": round(float(np.percentile(ts, 99)), 2),
+        "mean_ms": round(float(np.mean(ts)), 2),
+        "cpu_ms_p50": round(float(np.percentile(cpu, 50)), 2),
+        "n": n,
+    }
 
 
-def run_bench(weights: str | None, sizes: list[int], threads: int, n: int, data: str | None,
-              backends: list[str]) -> dict[str, Any]:
+def run_bench(
+    weights: str | None, sizes: list[int], threads: int, n: int, data: str | None, backends: list[str]
+) -> dict[str, Any]:
     import torch
 
     from services.detector.infer import DEFAULT_CKPT, Detector, export_onnx, load_checkpoint
@@ -56,8 +64,15 @@ def run_bench(weights: str | None, sizes: list[int], threads: int, n: int, data:
     ckpt = weights or str(DEFAULT_CKPT)
     model, _ = load_checkpoint(ckpt)
     frame = _frame(data)
-    out: dict[str, Any] = {"weights": ckpt, "threads": threads, "frame": list(frame.shape), "cpu": platform.processor()
-                           or platform.machine(), "cpus": os.cpu_count(), "results": {b: {} for b in backends}}
+    out: dict[str, Any] = {
+        "weights": ckpt,
+        "threads": threads,
+        "frame": list(frame.shape),
+        "cpu": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "loadavg_start": round(os.getloadavg()[0], 2),
+        "results": {b: {} for b in backends},
+    }
     with tempfile.TemporaryDirectory() as tmp:
         for s in sizes:
             if "pytorch" in backends:
@@ -67,6 +82,7 @@ def run_bench(weights: str | None, sizes: list[int], threads: int, n: int, data:
                 path = export_onnx(model, s, Path(tmp) / f"det{s}.onnx")
                 det = Detector(path, backend="onnx", threads=threads, imgsz=s)
                 out["results"]["onnxruntime"][str(s)] = _time(det, frame, n, 10)
+    out["loadavg_end"] = round(os.getloadavg()[0], 2)
     return out
 
 

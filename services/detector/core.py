@@ -38,13 +38,24 @@ def decode_frame(frame: Frame) -> GrayImage | None:
 
 
 def to_boxes(arr: BoxArray) -> list[Box]:
-    return [Box(bbox_xyxy_px=(float(b[0]), float(b[1]), float(b[2]), float(b[3])),
-                confidence=float(min(max(b[4], 0.0), 1.0)), class_id=int(b[5])) for b in arr[:256]]
+    return [
+        Box(
+            bbox_xyxy_px=(float(b[0]), float(b[1]), float(b[2]), float(b[3])),
+            confidence=float(min(max(b[4], 0.0), 1.0)),
+            class_id=int(b[5]),
+        )
+        for b in arr[:256]
+    ]
 
 
 class DetectorCore:
-    def __init__(self, model: Model | None, source: str = "detector", max_batch: int = 8,
-                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+    def __init__(
+        self,
+        model: Model | None,
+        source: str = "detector",
+        max_batch: int = 8,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
         self.model = model
         self.source = source
         self.max_batch = max_batch
@@ -68,7 +79,7 @@ class DetectorCore:
         taken = list(newest.items())
         out: list[tuple[str, Detections]] = []
         for k in range(0, len(taken), self.max_batch):
-            out += self._run(taken[k:k + self.max_batch])
+            out += self._run(taken[k : k + self.max_batch])
         return out
 
     def _run(self, batch: list[tuple[str, Frame]]) -> list[tuple[str, Detections]]:
@@ -95,11 +106,19 @@ class DetectorCore:
             self._age_ms.append(max(0.0, (now - frame.header.stamp_ns) / 1e6))
             seq = self.seq.get(vehicle, 0)
             self.seq[vehicle] = seq + 1
-            out.append((vehicle, Detections(
-                header=Header(stamp_ns=now, seq=seq, source=self.source, valid=valid and frame.header.valid),
-                frame_seq=frame.header.seq, width=frame.width, height=frame.height,
-                boxes=to_boxes(results[i]) if valid else [], latency_ms=min(ms, 1e6),
-            )))
+            out.append(
+                (
+                    vehicle,
+                    Detections(
+                        header=Header(stamp_ns=now, seq=seq, source=self.source, valid=valid and frame.header.valid),
+                        frame_seq=frame.header.seq,
+                        width=frame.width,
+                        height=frame.height,
+                        boxes=to_boxes(results[i]) if valid else [],
+                        latency_ms=min(ms, 1e6),
+                    ),
+                )
+            )
         return out
 
     def metrics(self) -> dict[str, float]:

@@ -38,14 +38,14 @@ class AugmentConfig:
 
 
 def list_split(root: str | Path, split: str) -> list[Path]:
-    """Image paths of one split; `all` joins train, val and test."""
-    root = Path(root)
+    """Image paths of one split; `all` joins train, val and test; `root` may list several folders, "A,B"."""
     splits = ("train", "val", "test") if split == "all" else (split,)
     out: list[Path] = []
-    for s in splits:
-        d = root / "images" / s
-        if d.is_dir():
-            out += sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_EXTS)
+    for r in str(root).split(","):
+        for s in splits:
+            d = Path(r) / "images" / s
+            if d.is_dir():
+                out += sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_EXTS)
     return out
 
 
@@ -94,8 +94,14 @@ def xywhn_to_xyxy(lab: np.ndarray, w: float, h: float, px: float = 0, py: float 
     return out
 
 
-def random_affine(img: np.ndarray, boxes: np.ndarray, size: int, aug: AugmentConfig, rng: random.Random,
-                  centre: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def random_affine(
+    img: np.ndarray,
+    boxes: np.ndarray,
+    size: int,
+    aug: AugmentConfig,
+    rng: random.Random,
+    centre: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate/scale about `centre` (default: the image centre), which lands near the middle of the size x size
     output; translate; crop. boxes (n, 4) xyxy px. Returns image, new boxes and the mask of boxes kept."""
     h, w = img.shape[:2]
@@ -103,8 +109,9 @@ def random_affine(img: np.ndarray, boxes: np.ndarray, size: int, aug: AugmentCon
     c[0, 2], c[1, 2] = centre if centre is not None else (w / 2, h / 2)
     c[:2, 2] *= -1
     r = np.eye(3)
-    r[:2] = cv2.getRotationMatrix2D((0, 0), rng.uniform(-aug.degrees, aug.degrees),
-                                    rng.uniform(1 - aug.scale, 1 + aug.scale))
+    r[:2] = cv2.getRotationMatrix2D(
+        (0, 0), rng.uniform(-aug.degrees, aug.degrees), rng.uniform(1 - aug.scale, 1 + aug.scale)
+    )
     t = np.eye(3)
     t[0, 2] = rng.uniform(0.5 - aug.translate, 0.5 + aug.translate) * size
     t[1, 2] = rng.uniform(0.5 - aug.translate, 0.5 + aug.translate) * size
@@ -134,15 +141,24 @@ def _box_candidates(b1: np.ndarray, b2: np.ndarray, s: float, min_px: float = 2,
 class YoloDataset(Dataset[tuple[torch.Tensor, torch.Tensor]]):
     """Yields (image uint8 (1, S, S), labels (n, 6) = 0, class, cx, cy, w, h normalised)."""
 
-    def __init__(self, root: str | Path, split: str, imgsz: int, augment: bool = False,
-                 aug: AugmentConfig | None = None, limit: int | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        split: str,
+        imgsz: int,
+        augment: bool = False,
+        aug: AugmentConfig | None = None,
+        limit: int | None = None,
+        seed: int = 0,
+        min_age_s: float = 0.0,
+    ) -> None:
         self.root, self.split, self.limit = Path(root), split, limit
         self.imgsz, self.augment = imgsz, augment
         self.aug = aug or AugmentConfig()
         self.paths: list[Path] = []
         self.labels: list[np.ndarray] = []
         self.images: list[np.ndarray] = []
-        self.refresh(min_age_s=0.0)
+        self.refresh(min_age_s=min_age_s)
         if not self.paths:
             raise FileNotFoundError(f"no images under {root}/images/{split}")
         self.seed, self.epoch = seed, 0
@@ -180,8 +196,11 @@ class YoloDataset(Dataset[tuple[torch.Tensor, torch.Tensor]]):
             return None
         r = self.imgsz / max(img.shape[:2])
         if r != 1:
-            img = cv2.resize(img, (round(img.shape[1] * r), round(img.shape[0] * r)),
-                             interpolation=cv2.INTER_AREA if r < 1 else cv2.INTER_LINEAR)
+            img = cv2.resize(
+                img,
+                (round(img.shape[1] * r), round(img.shape[0] * r)),
+                interpolation=cv2.INTER_AREA if r < 1 else cv2.INTER_LINEAR,
+            )
         return img
 
     @property
@@ -221,7 +240,10 @@ class YoloDataset(Dataset[tuple[torch.Tensor, torch.Tensor]]):
         out, centre = self.out_size, None
         if aug.crop and len(boxes) and rng.random() < aug.object_centred:
             b = boxes[rng.randrange(len(boxes))]
-            centre = ((b[0] + b[2]) / 2 + rng.uniform(-out / 3, out / 3), (b[1] + b[3]) / 2 + rng.uniform(-out / 3, out / 3))
+            centre = (
+                (b[0] + b[2]) / 2 + rng.uniform(-out / 3, out / 3),
+                (b[1] + b[3]) / 2 + rng.uniform(-out / 3, out / 3),
+            )
         elif aug.crop:
             centre = (rng.uniform(0, canvas.shape[1]), rng.uniform(0, canvas.shape[0]))
         img, boxes, keep = random_affine(canvas, boxes, out, aug, rng, centre)

@@ -14,14 +14,46 @@ import time
 from typing import Any
 
 import numpy as np
+import torch
+from torch import nn
 
-from services.detector.data import list_split, read_gray, read_labels, xywhn_to_xyxy
-from services.detector.infer import Detector
-from services.detector.metrics import evaluate
+from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
+from services.detector.infer import Detector, nms_postprocess
+from services.detector.metrics import DetectionMetrics, evaluate
 
 
-def run_eval(data: str, weights: str | None, split: str, imgsz: int | None, backend: str, threads: int,
-             limit: int | None = None) -> dict[str, Any]:
+def validate(
+    model: nn.Module, ds: YoloDataset, batch: int = 16, conf: float = 0.001, iou: float = 0.6
+) -> DetectionMetrics:
+    """mAP of a model on a (letterboxed, non-augmented) dataset in input pixels: the per-epoch val."""
+    model.eval()
+    preds, gts = [], []
+    s = ds.imgsz
+    with torch.inference_mode():
+        for k in range(0, len(ds), batch):
+            items = [ds[i] for i in range(k, min(k + batch, len(ds)))]
+            x = torch.stack([im for im, _ in items]).float() / 255.0
+            out = model(x)
+            assert isinstance(out, torch.Tensor)
+            preds += nms_postprocess(out.numpy(), conf, iou, max_det=100)
+            for _, lab in items:
+                lab = lab.numpy()
+                xy = (
+                    np.c_[
+                        lab[:, 2] - lab[:, 4] / 2,
+                        lab[:, 3] - lab[:, 5] / 2,
+                        lab[:, 2] + lab[:, 4] / 2,
+                        lab[:, 3] + lab[:, 5] / 2,
+                    ]
+                    * s
+                )
+                gts.append(np.c_[lab[:, 1], xy])
+    return evaluate(preds, gts)
+
+
+def run_eval(
+    data: str, weights: str | None, split: str, imgsz: int | None, backend: str, threads: int, limit: int | None = None
+) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
         raise FileNotFoundError(f"no images for split {split!r} under {data}/images")
@@ -37,12 +69,21 @@ def run_eval(data: str, weights: str | None, split: str, imgsz: int | None, back
         times.append((time.perf_counter() - t0) * 1e3)
     m = evaluate(preds, gts)
     return {
-        "map50": round(m.map50, 4), "map50_95": round(m.map50_95, 4),
-        "precision": round(m.precision, 4), "recall": round(m.recall, 4), "f1_conf": round(m.f1_conf, 3),
-        "images": m.images, "boxes": int(sum(len(g) for g in gts)),
-        "ms_per_image": round(float(np.mean(times)), 2), "ms_p50": round(float(np.median(times)), 2),
-        "imgsz": det.imgsz, "backend": det.backend, "threads": threads, "weights": str(det.weights),
-        "data": str(data), "split": split,
+        "map50": round(m.map50, 4),
+        "map50_95": round(m.map50_95, 4),
+        "precision": round(m.precision, 4),
+        "recall": round(m.recall, 4),
+        "f1_conf": round(m.f1_conf, 3),
+        "images": m.images,
+        "boxes": int(sum(len(g) for g in gts)),
+        "ms_per_image": round(float(np.mean(times)), 2),
+        "ms_p50": round(float(np.median(times)), 2),
+        "imgsz": det.imgsz,
+        "backend": det.backend,
+        "threads": threads,
+        "weights": str(det.weights),
+        "data": str(data),
+        "split": split,
     }
 
 

@@ -44,9 +44,17 @@ def export_onnx(model: YOLO, imgsz: int, path: str | Path, meta: dict[str, Any] 
     path = Path(path)
     model = model.eval()
     x = torch.zeros(1, model.cfg.in_channels, imgsz, imgsz)
-    torch.onnx.export(model, (x,), str(path), input_names=["images"], output_names=["preds"],
-                      dynamic_axes={"images": {0: "batch"}, "preds": {0: "batch"}}, opset_version=17,
-                      dynamo=False)
+    torch.onnx.export(
+        model,
+        (x,),
+        str(path),
+        input_names=["images"],
+        output_names=["preds"],
+        # Batch and size are dynamic: the same file serves a fleet batch and the size-vs-mAP frontier.
+        dynamic_axes={"images": {0: "batch", 2: "height", 3: "width"}, "preds": {0: "batch", 1: "boxes"}},
+        opset_version=17,
+        dynamo=False,
+    )
     m = onnx.load(str(path))
     info = {"imgsz": imgsz, "names": list(model.cfg.names), "model_config": model.cfg.to_dict(), **(meta or {})}
     m.metadata_props.add(key="uavugv", value=json.dumps(info))
@@ -70,8 +78,9 @@ def nms(boxes: np.ndarray, iou: float, max_det: int) -> np.ndarray:
     return np.asarray(keep, np.int64)
 
 
-def nms_postprocess(pred: np.ndarray, conf: float = 0.25, iou: float = 0.45, max_det: int = 300,
-                    max_nms: int = 3000) -> list[np.ndarray]:
+def nms_postprocess(
+    pred: np.ndarray, conf: float = 0.25, iou: float = 0.45, max_det: int = 300, max_nms: int = 3000
+) -> list[np.ndarray]:
     """pred (B, N, 5+nc) decoded network output -> per image (n, 6) x1, y1, x2, y2, score, class (input px)."""
     out = []
     nc = pred.shape[2] - 5
@@ -90,7 +99,9 @@ def nms_postprocess(pred: np.ndarray, conf: float = 0.25, iou: float = 0.45, max
         order = np.argsort(-score, kind="stable")[:max_nms]
         p, score, cls = p[order], score[order], cls[order]
         xyxy = np.c_[p[:, 0] - p[:, 2] / 2, p[:, 1] - p[:, 3] / 2, p[:, 0] + p[:, 2] / 2, p[:, 1] + p[:, 3] / 2]
-        idx = nms(xyxy + (cls * 8192.0)[:, None], iou, max_det)  # class offset: boxes of different classes never overlap
+        idx = nms(
+            xyxy + (cls * 8192.0)[:, None], iou, max_det
+        )  # class offset: boxes of different classes never overlap
         out.append(np.c_[xyxy[idx], score[idx], cls[idx]].astype(np.float32))
     return out
 
@@ -98,8 +109,16 @@ def nms_postprocess(pred: np.ndarray, conf: float = 0.25, iou: float = 0.45, max
 class Detector:
     """Grayscale frames in, boxes in source pixels out. `backend`: auto (ONNX when the file exists), onnx, torch."""
 
-    def __init__(self, weights: str | Path | None = None, backend: str = "auto", threads: int = 2,
-                 imgsz: int | None = None, conf: float = 0.25, iou: float = 0.45, max_det: int = 300) -> None:
+    def __init__(
+        self,
+        weights: str | Path | None = None,
+        backend: str = "auto",
+        threads: int = 2,
+        imgsz: int | None = None,
+        conf: float = 0.25,
+        iou: float = 0.45,
+        max_det: int = 300,
+    ) -> None:
         self.conf, self.iou, self.max_det = conf, iou, max_det
         weights = Path(weights) if weights else None
         if backend == "auto":

@@ -19,8 +19,9 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
     try:
         from services.detector.infer import Detector
 
-        det = Detector(s.weights or None, backend=s.backend, threads=s.threads, imgsz=s.imgsz or None,
-                       conf=s.conf, iou=s.iou)
+        det = Detector(
+            s.weights or None, backend=s.backend, threads=s.threads, imgsz=s.imgsz or None, conf=s.conf, iou=s.iou
+        )
         if det.backend == "torch":
             import torch
 
@@ -40,8 +41,9 @@ def main(argv: list[str] | None = None) -> int:
         node.detail = why
         # A fleet needs newest-per-vehicle, which one newest-only inbox over `*` cannot give: take a FIFO and
         # let the core keep each vehicle's latest.
-        inbox = node.subscribe("frame_c1", vehicle="*" if s.fleet else None, max_age_s=s.frame_max_age_s,
-                               newest_only=not s.fleet)
+        inbox = node.subscribe(
+            "frame_c1", vehicle="*" if s.fleet else None, max_age_s=s.frame_max_age_s, newest_only=not s.fleet
+        )
         pubs: dict[str, Publisher[Any]] = {}
 
         def step(now: float) -> None:

@@ -98,7 +98,10 @@ def evaluate(preds: list[np.ndarray], gts: list[np.ndarray], max_det: int = 100)
     return DetectionMetrics(
         map50=float(ap[:, 0].mean()) if classes else 0.0,
         map50_95=float(ap.mean()) if classes else 0.0,
-        precision=p, recall=r, f1_conf=conf, images=len(gts),
+        precision=p,
+        recall=r,
+        f1_conf=conf,
+        images=len(gts),
         per_class_ap50={c: float(ap[k, 0]) for k, c in enumerate(classes)},
     )
 

@@ -1,7 +1,8 @@
-"""The training-curve figure: box and objectness losses and val mAP per epoch (the paper's loss-curve plot)."""
+"""Per-epoch results: the CSV and the training-curve figure: box and objectness losses and val mAP per epoch (the paper's loss-curve plot)."""
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 
@@ -26,3 +27,10 @@ def plot_results(rows: list[dict[str, float]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def write_csv(rows: list[dict[str, float]], path: Path) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)

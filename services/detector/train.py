@@ -9,7 +9,6 @@ and RUN/best.pt (EMA weights + model config + train config + metrics: enough to 
 from __future__ import annotations
 
 import argparse
-import csv
 import logging
 import math
 import random
@@ -28,11 +27,10 @@ from tqdm import tqdm
 from services.common.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 from services.detector.data import AugmentConfig, YoloDataset, collate, list_split
 from services.detector.ema import ModelEMA
-from services.detector.infer import nms_postprocess
+from services.detector.evaluate import validate
 from services.detector.loss import YoloLoss
-from services.detector.metrics import DetectionMetrics, evaluate
 from services.detector.model import YOLO, ModelConfig, config_for
-from services.detector.plots import plot_results
+from services.detector.plots import plot_results, write_csv
 
 log = logging.getLogger("detector.train")
 KIND = "detector"
@@ -95,25 +93,6 @@ def make_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.SGD:
     return opt
 
 
-def validate(model: nn.Module, ds: YoloDataset, batch: int = 16, conf: float = 0.001, iou: float = 0.6) -> DetectionMetrics:
-    model.eval()
-    preds, gts = [], []
-    s = ds.imgsz
-    with torch.inference_mode():
-        for k in range(0, len(ds), batch):
-            items = [ds[i] for i in range(k, min(k + batch, len(ds)))]
-            x = torch.stack([im for im, _ in items]).float() / 255.0
-            out = model(x)
-            assert isinstance(out, torch.Tensor)
-            preds += nms_postprocess(out.numpy(), conf, iou, max_det=100)
-            for _, lab in items:
-                lab = lab.numpy()
-                xy = np.c_[lab[:, 2] - lab[:, 4] / 2, lab[:, 3] - lab[:, 5] / 2,
-                           lab[:, 2] + lab[:, 4] / 2, lab[:, 3] + lab[:, 5] / 2] * s
-                gts.append(np.c_[lab[:, 1], xy])
-    return evaluate(preds, gts)
-
-
 def seed_all(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -127,10 +106,20 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         torch.set_num_threads(cfg.threads)
         seed_all(cfg.seed)
-        self.train_ds = YoloDataset(cfg.data, "train", cfg.imgsz, augment=True, aug=AugmentConfig(crop=cfg.crop),
-                                    limit=cfg.limit or None, seed=cfg.seed)
+        self.train_ds = YoloDataset(
+            cfg.data,
+            "train",
+            cfg.imgsz,
+            augment=True,
+            aug=AugmentConfig(crop=cfg.crop),
+            limit=cfg.limit or None,
+            seed=cfg.seed,
+            min_age_s=10.0 if cfg.grow else 0.0,
+        )
         val_split = "val" if list_split(cfg.data, "val") else "train"
-        self.val_ds = YoloDataset(cfg.data, val_split, cfg.imgsz, limit=cfg.val_limit or None)
+        self.val_ds = YoloDataset(
+            cfg.data, val_split, cfg.imgsz, limit=cfg.val_limit or None, min_age_s=10.0 if cfg.grow else 0.0
+        )
         mcfg = ModelConfig.from_dict(resume["model_config"]) if resume else config_for(cfg.scale)
         self.model = YOLO(mcfg)
         if cfg.init and not resume:
@@ -169,29 +158,55 @@ class Trainer:
         g = torch.Generator().manual_seed(self.cfg.seed * 7919 + epoch)
         n = max(len(self.train_ds), self.cfg.min_epoch_images)
         sampler = RandomSampler(self.train_ds, num_samples=n, generator=g)
-        return DataLoader(self.train_ds, batch_size=self.cfg.batch, sampler=sampler, num_workers=self.cfg.workers,
-                          collate_fn=collate, drop_last=n > self.cfg.batch)
+        return DataLoader(
+            self.train_ds,
+            batch_size=self.cfg.batch,
+            sampler=sampler,
+            num_workers=self.cfg.workers,
+            collate_fn=collate,
+            drop_last=n > self.cfg.batch,
+        )
 
     def fit(self) -> list[dict[str, float]]:
         cfg, epoch = self.cfg, self.start_epoch
         while not self.done(epoch):
             if cfg.grow:
                 added = self.train_ds.refresh() + self.val_ds.refresh()
-                log.info("epoch %d: %d train / %d val frames (+%d)", epoch + 1, len(self.train_ds),
-                         len(self.val_ds), added)
+                log.info(
+                    "epoch %d: %d train / %d val frames (+%d)", epoch + 1, len(self.train_ds), len(self.val_ds), added
+                )
             t0 = time.time()
             losses = self.train_epoch(epoch)
             m = validate(self.ema.ema, self.val_ds)
-            row = {"epoch": epoch, "box": losses[0], "obj": losses[1], "cls": losses[2],
-                   "lr": self.opt.param_groups[0]["lr"], "map50": m.map50, "map50_95": m.map50_95,
-                   "precision": m.precision, "recall": m.recall, "train_images": len(self.train_ds),
-                   "epoch_s": time.time() - t0, "elapsed_s": self.elapsed()}
+            row = {
+                "epoch": epoch,
+                "box": losses[0],
+                "obj": losses[1],
+                "cls": losses[2],
+                "lr": self.opt.param_groups[0]["lr"],
+                "map50": m.map50,
+                "map50_95": m.map50_95,
+                "precision": m.precision,
+                "recall": m.recall,
+                "train_images": len(self.train_ds),
+                "epoch_s": time.time() - t0,
+                "elapsed_s": self.elapsed(),
+            }
             self.history.append(row)
             fitness = 0.1 * m.map50 + 0.9 * m.map50_95
             self.save(epoch, row, best=fitness > self.best_fitness, fitness=fitness)
-            log.info("epoch %d  box %.4f obj %.4f  mAP50 %.4f mAP50-95 %.4f  P %.3f R %.3f  %.0fs (progress %.2f)",
-                     epoch + 1, losses[0], losses[1], m.map50, m.map50_95, m.precision, m.recall,
-                     row["epoch_s"], self.progress(epoch + 1))
+            log.info(
+                "epoch %d  box %.4f obj %.4f  mAP50 %.4f mAP50-95 %.4f  P %.3f R %.3f  %.0fs (progress %.2f)",
+                epoch + 1,
+                losses[0],
+                losses[1],
+                m.map50,
+                m.map50_95,
+                m.precision,
+                m.recall,
+                row["epoch_s"],
+                self.progress(epoch + 1),
+            )
             epoch += 1
         return self.history
 
@@ -202,8 +217,14 @@ class Trainer:
         nb, nw = len(loader), cfg.warmup_iters
         accumulate = max(round(cfg.nbs / cfg.batch), 1)
         mean = torch.zeros(3)
-        bar = tqdm(loader, total=nb, desc=f"epoch {epoch + 1}", file=sys.stderr,
-                   mininterval=1.0 if sys.stderr.isatty() else 60.0, disable=bool(cfg.limit))
+        bar = tqdm(
+            loader,
+            total=nb,
+            desc=f"epoch {epoch + 1}",
+            file=sys.stderr,
+            mininterval=1.0 if sys.stderr.isatty() else 60.0,
+            disable=bool(cfg.limit),
+        )
         self.opt.zero_grad()
         for i, (imgs, targets) in enumerate(bar):
             ni = self.iters
@@ -228,7 +249,7 @@ class Trainer:
                 self.opt.zero_grad()
                 self.ema.update(model)
             mean = (mean * i + parts) / (i + 1)
-            bar.set_postfix(box=f"{mean[0]:.4f}", obj=f"{mean[1]:.4f}", lr=f"{lr:.4f}")
+            bar.set_postfix(box=f"{mean[0]:.4f}", obj=f"{mean[1]:.4f}", lr=f"{lr:.4f}", refresh=False)
             if cfg.time_budget_min > 0 and self.progress(epoch) >= 1.0:
                 break
         return [float(v) for v in mean]
@@ -242,21 +263,26 @@ class Trainer:
         if best:
             save_checkpoint(self.out / "best.pt", KIND, ema_sd, mcfg, tcfg, metrics)
         # last.pt: the shared format plus what resuming needs (raw weights, optimizer, counters, history).
-        last = {"format": FORMAT, "kind": KIND, "state_dict": ema_sd, "model_config": mcfg, "train_config": tcfg,
-                "metrics": metrics, "epoch": epoch, "iters": self.iters, "elapsed_s": self.elapsed(),
-                "train_model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
-                "ema_updates": self.ema.updates, "best_fitness": self.best_fitness, "history": self.history}
+        last = {
+            "format": FORMAT,
+            "kind": KIND,
+            "state_dict": ema_sd,
+            "model_config": mcfg,
+            "train_config": tcfg,
+            "metrics": metrics,
+            "epoch": epoch,
+            "iters": self.iters,
+            "elapsed_s": self.elapsed(),
+            "train_model": self.model.state_dict(),
+            "optimizer": self.opt.state_dict(),
+            "ema_updates": self.ema.updates,
+            "best_fitness": self.best_fitness,
+            "history": self.history,
+        }
         torch.save(last, self.out / "last.pt.tmp")
         (self.out / "last.pt.tmp").replace(self.out / "last.pt")
         write_csv(self.history, self.out / "results.csv")
         plot_results(self.history, self.out / "results.png")
-
-
-def write_csv(rows: list[dict[str, float]], path: Path) -> None:
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
 
 
 def main(argv: list[str]) -> int:
@@ -280,8 +306,13 @@ def main(argv: list[str]) -> int:
     if args.pop("resume"):
         resume = load_checkpoint(Path(args["out"]) / "last.pt", KIND)
         base = dict(resume["train_config"])
-        base.update({k: v for k, v in args.items()
-                     if v is not None and k in ("epochs", "workers", "threads", "time_budget_min")})
+        base.update(
+            {
+                k: v
+                for k, v in args.items()
+                if v is not None and k in ("epochs", "workers", "threads", "time_budget_min", "data")
+            }
+        )
         cfg = TrainConfig(**base)
     else:
         cfg = TrainConfig(**{k: v for k, v in args.items() if v is not None})
