@@ -176,3 +176,23 @@ def test_crop_model_trains_on_rendered_fixture(tmp_path: Path) -> None:
     model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=2, width=8)
     pred = model.predict(crops, rows.xyxy, rows)
     assert pred.shape == (60,) and np.isfinite(pred).all()
+
+
+def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from services.heading import detector_adapter
+    from services.heading.dataset import load_rows
+
+    cam = Camera.from_fov(640, 640)
+    rows = load_rows(write(tmp_path / "d", generate(3, 9, cam), cam, 60.0))
+    b = rows.xyxy
+    fake = {  # image -> detections: a shifted match, a miss (IoU < 0.5), nothing
+        rows.image[0]: [[b[0, 0] + 2, b[0, 1], b[0, 2] + 2, b[0, 3], 0.9]],
+        rows.image[1]: [[b[1, 0] + 0.8 * (b[1, 2] - b[1, 0]), b[1, 1], b[1, 2] + 50, b[1, 3], 0.9]],
+    }
+    monkeypatch.setattr(detector_adapter, "detect_images", lambda *a, **k: fake)
+    xyxy, matched = detector_adapter.matched_detections(rows, tmp_path / "d", None)
+    assert matched.tolist() == [True, False, False]
+    np.testing.assert_allclose(xyxy[0], b[0] + [2, 0, 2, 0])
+    np.testing.assert_allclose(xyxy[1:], b[1:])  # unmatched rows keep their truth box but are flagged
