@@ -284,6 +284,8 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
 def load_crop(path: str | Path, camera: Camera | None) -> CropModel:
     import torch
 
+    # One thread: on shared cores, more threads made a 3-crop frame 3x slower (24.7 vs 8.1 ms median, measured).
+    torch.set_num_threads(1)
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
     net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]))
     net.load_state_dict(ckpt["state"])
