@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 from services.collision.core import CollisionCore
 from services.collision.infer import DEFAULT_WEIGHTS, make_predictor
@@ -15,7 +16,11 @@ log = logging.getLogger("collision")
 
 def main(argv: list[str] | None = None) -> int:
     s = load_settings(CollisionSettings, "collision", argv, __doc__)
-    predictor = make_predictor(s.weights or DEFAULT_WEIGHTS, s.backend, s.threads)
+    weights = Path(s.weights or DEFAULT_WEIGHTS)
+    if not weights.is_file():
+        log.error("no collision weights at %s (train with `uavugv train collision` or pass --weights)", weights)
+        return 2
+    predictor = make_predictor(weights, s.backend, s.threads)
     log.info("collision model: %s (%s)", s.weights or DEFAULT_WEIGHTS, type(predictor).__name__)
     core = CollisionCore(predictor, "collision", s.max_age_s)
     with Node("collision", s) as node:

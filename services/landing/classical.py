@@ -55,7 +55,7 @@ class ClassicalDetector:
     normalised cross-correlation with the pad layout.
     """
 
-    def __init__(self, threshold: float = 0.6, min_side_px: float = 12.0, angles: int = 12) -> None:
+    def __init__(self, threshold: float = 0.5, min_side_px: float = 12.0, angles: int = 12) -> None:
         self.threshold = threshold
         self.min_side_px = min_side_px
         m = CANON // 12

@@ -42,9 +42,10 @@ def read_rows(root: Path) -> list[dict[str, str]]:
     )
 
 
-def load_landing(root: str | Path, split: str = "all") -> LandingSet:
+def load_landing(root: str | Path, split: str = "all", limit: int = 0) -> LandingSet:
     root = Path(root)
     rows = [r for r in read_rows(root) if split == "all" or r["split"] == split]
+    rows = rows[:limit] if limit > 0 else rows
     images = []
     for r in rows:
         img = cv2.imread(str(root / r["image"]), cv2.IMREAD_GRAYSCALE)

@@ -52,6 +52,28 @@ def run_method(ds: LandingSet, method: str, weights: str, threshold: float | Non
     }
 
 
+def sweep(ds: LandingSet, method: str, weights: str, threads: int) -> list[dict[str, float]]:
+    """Precision/recall/offset error over a grid of thresholds, from one pass (the detector never thresholds)."""
+    est = make_estimator(method, weights, "onnx", threads, 0.0 if method == "learned" else -1.0)
+    conf, box = np.zeros(len(ds)), np.zeros((len(ds), 3))
+    for i, img in enumerate(ds.images):
+        e = est.estimate(img)
+        # classical: the template score in [-1, 1]; learned: the visibility probability
+        conf[i] = e.confidence * 2.0 - 1.0 if method == "classical" else e.confidence
+        box[i] = (e.offset_x, e.offset_y, e.size)
+    grid = np.round(np.arange(0.2, 0.85, 0.05), 2) if method == "classical" else [0.1, 0.3, 0.5, 0.7, 0.9, 0.95]
+    rows = []
+    for thr in grid:
+        m = landing_metrics(conf, box, ds.visible, ds.target, float(thr))
+        rows.append(
+            {
+                "threshold": float(thr),
+                **{k: round(float(m[k]), 4) for k in ("precision", "recall", "f1", "offset_error")},
+            }
+        )
+    return rows
+
+
 def eval_main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uavugv eval landing", description=__doc__.split("\n")[0])
     p.add_argument("--data", required=True)
@@ -60,14 +82,20 @@ def eval_main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", default="all", choices=["all", "train", "val", "test"])
     p.add_argument("--threshold", type=float, default=None, help="learned: probability; classical: template score")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--sweep", action="store_true", help="precision/recall over a grid of thresholds instead")
+    p.add_argument("--limit", type=int, default=0, help="only the first N frames of the split (0 = all)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    ds = load_landing(args.data, args.split)
+    ds = load_landing(args.data, args.split, args.limit)
     if not len(ds):
         print(f"no frames in split {args.split!r} of {args.data}", file=sys.stderr)
         return 1
     methods = ["learned", "classical"] if args.method == "both" else [args.method]
     for method in methods:
+        if args.sweep:
+            for row in sweep(ds, method, args.weights, args.threads):
+                print(json.dumps({"method": method, **row}))
+            continue
         out = {"split": args.split, **run_method(ds, method, args.weights, args.threshold, args.threads)}
         if args.json:
             print(json.dumps(out))

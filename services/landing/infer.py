@@ -69,7 +69,7 @@ class LearnedDetector:
 
 
 class ClassicalEstimator:
-    def __init__(self, threshold: float = 0.6) -> None:
+    def __init__(self, threshold: float = 0.5) -> None:
         self.detector = ClassicalDetector(threshold)
 
     def estimate(self, gray: np.ndarray) -> PadEstimate:
@@ -95,5 +95,5 @@ def make_estimator(
     threshold: float | None = None,
 ) -> LearnedDetector | ClassicalEstimator:
     if method == "classical":
-        return ClassicalEstimator(0.6 if threshold is None else threshold)
+        return ClassicalEstimator(0.5 if threshold is None else threshold)
     return LearnedDetector(weights, backend, threads, 0.5 if threshold is None else threshold)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 from services.landing.core import LandingCore
 from services.landing.infer import DEFAULT_WEIGHTS, make_estimator
@@ -16,7 +17,14 @@ log = logging.getLogger("landing")
 def main(argv: list[str] | None = None) -> int:
     s = load_settings(LandingSettings, "landing", argv, __doc__)
     threshold = s.threshold if s.method == "learned" else None
-    estimator = make_estimator(s.method, s.weights or DEFAULT_WEIGHTS, s.backend, s.threads, threshold)
+    weights = Path(s.weights or DEFAULT_WEIGHTS)
+    if s.method == "learned" and not weights.is_file():
+        log.error(
+            "no landing weights at %s (train with `uavugv train landing`, pass --weights, or use --method classical)",
+            weights,
+        )
+        return 2
+    estimator = make_estimator(s.method, weights, s.backend, s.threads, threshold)
     log.info("landing detector: %s (%s)", s.method, type(estimator).__name__)
     core = LandingCore(estimator, "landing", s.max_age_s)
     with Node("landing", s) as node:
