@@ -56,7 +56,7 @@ class TrainConfig:
     warmup_momentum: float = 0.8
     nbs: int = 64  # nominal batch: gradients accumulate to it
     cos_lr: bool = False
-    close_mosaic: float = 0.1  # fraction of the run at the end trained without mosaic
+    close_mosaic: float = 0.1  # fraction of the run at the end trained without mosaic or crops
     ema_tau: float = 2000.0
     time_budget_min: float = 0.0  # > 0: schedule on elapsed time and stop when it is spent (a shared CPU)
     grow: bool = False  # take in frames the generator adds while training runs
@@ -155,6 +155,8 @@ class Trainer:
     def loader(self, epoch: int) -> DataLoader[Any]:
         self.train_ds.epoch = epoch
         self.train_ds.mosaic_on = self.progress(epoch) < 1.0 - self.cfg.close_mosaic
+        # The closing phase trains on whole frames, as inference sees them (large, close UGVs exceed a crop).
+        self.train_ds.aug.crop = self.cfg.crop if self.train_ds.mosaic_on else 0
         g = torch.Generator().manual_seed(self.cfg.seed * 7919 + epoch)
         n = max(len(self.train_ds), self.cfg.min_epoch_images)
         sampler = RandomSampler(self.train_ds, num_samples=n, generator=g)
@@ -310,7 +312,7 @@ def main(argv: list[str]) -> int:
             {
                 k: v
                 for k, v in args.items()
-                if v is not None and k in ("epochs", "workers", "threads", "time_budget_min", "data")
+                if v is not None and k in ("epochs", "workers", "threads", "time_budget_min", "data", "close_mosaic")
             }
         )
         cfg = TrainConfig(**base)
