@@ -263,8 +263,12 @@ def summarise(
         "inputs": dict(stack.sources),
         "weights": dict(stack.weights),
         "input_notes": dict(stack.notes),
+        "heading_crop_frames": {"crop": stack.heading_crop_frames[0], "box_fallback": stack.heading_crop_frames[1]}
+        if stack.heading_crop_frames != [0, 0]
+        else None,
         "transport": transport,
         "heading_noise_deg": stack.heading_noise_deg,
+        "heading_settings": dict(stack.heading_settings) if stack.sources["heading"] == "model" else None,
         "trial_config": asdict(tc),
         "wall_s": round(wall_s, 1),
     }
@@ -303,18 +307,25 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         help="Gaussian noise (σ) on truth headings, a stand-in for a heading model's error",
     )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a controller setting")
+    p.add_argument(
+        "--heading-set", action="append", default=[], metavar="KEY=VALUE", help="a heading service setting (model)"
+    )
     p.add_argument("--no-plot", action="store_true")
     return p.parse_args(argv)
+
+
+def _pairs(pairs: list[str]) -> dict[str, Any]:
+    changes: dict[str, Any] = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        changes[key.replace("-", "_")] = json.loads(value) if value[:1] in "-0123456789[{tf" else value
+    return changes
 
 
 def controller_settings(pairs: list[str]) -> ControllerSettings:
     from services.runtime.config import apply_changes
 
-    changes = {}
-    for pair in pairs:
-        key, _, value = pair.partition("=")
-        changes[key] = json.loads(value) if value[:1] in "-0123456789[{tf" else value
-    return apply_changes(ControllerSettings(), changes)
+    return apply_changes(ControllerSettings(), _pairs(pairs))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -335,7 +346,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     want = dict(kv.split("=", 1) for kv in args.inputs.split(",") if kv)
     weights = dict(kv.split("=", 1) for kv in args.weights.split(",") if kv)
-    stack = Stack(want=want, heading_noise_deg=args.heading_noise_deg, weights=weights)
+    stack = Stack(
+        want=want,
+        heading_noise_deg=args.heading_noise_deg,
+        weights=weights,
+        heading_settings={"smoothing": "none", **_pairs(args.heading_set)},
+    )
     t0 = time.monotonic()
     trials: list[Trial] = []
     world = make_world(tc, args.seed)

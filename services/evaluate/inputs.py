@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import msgspec
 import numpy as np
 
 from schemas.messages import Box, CollisionRisk, Detections, Header, HeadingEstimate, HeadingTarget, LandingStatus
@@ -74,12 +75,18 @@ class Stack:
     corridor_half_m: float = 0.55
     heading_noise_deg: float = 0.0  # Gaussian noise on truth headings: a stand-in for a model's error
     weights: dict[str, str] = field(default_factory=dict)  # per input, a checkpoint instead of the shipped one
+    # HeadingSettings for the model. Smoothing off by default: the alpha-beta filter (tuned for a still camera at
+    # 30 Hz) takes the UAV's own yaw for target motion, overshoots and drove the yaw loop into a limit cycle at
+    # 10 fps (10 trials, seed 40000: success 0.1 with it, 0.8 without). `--heading-set smoothing=alpha_beta`.
+    heading_settings: dict[str, Any] = field(default_factory=lambda: {"smoothing": "none"})
     sources: dict[str, Source] = field(default_factory=dict)
     notes: dict[str, str] = field(default_factory=dict)
     det_ms: list[float] = field(default_factory=list)
+    heading_crop_frames: list[int] = field(default_factory=lambda: [0, 0])  # crop model used / box fallback
 
     def __post_init__(self) -> None:
         self._models: dict[str, Any] = {}
+        self._heading_crop = False
         self._rng = np.random.default_rng(0)
         for name in NAMES:
             want = self.want.get(name, "auto")
@@ -112,7 +119,11 @@ class Stack:
         path = self.weights.get("heading")
         if path is None and not SHIPPED.exists():
             raise FileNotFoundError(f"no shipped heading weights at {SHIPPED}")
-        settings = HeadingSettings(weights=path)
+        given: dict[str, Any] = {"weights": path}
+        if path is not None and path.endswith(".pt"):  # a crop model: it reads C1, the shipped box model backs it
+            given = {"weights": None, "crop_weights": path}
+        settings = msgspec.convert({**given, **self.heading_settings}, HeadingSettings)
+        self._heading_crop = settings.crop_weights is not None
         HeadingCore.from_settings(settings)  # fails here, not mid-trial, when the weights do not load
         return lambda: HeadingCore.from_settings(settings)
 
@@ -142,7 +153,8 @@ class Stack:
     # --- C1: detector → heading, and collision
     def needs_image(self, camera: str) -> bool:
         names = ("detector", "collision") if camera == "c1" else ("landing",)
-        return any(self.sources[n] == "model" for n in names)
+        crop = camera == "c1" and self.sources["heading"] == "model" and self._heading_crop
+        return crop or any(self.sources[n] == "model" for n in names)
 
     def c1(
         self, world: Any, image: np.ndarray | None, boxes: list[Any], seq: int, now: float
@@ -156,10 +168,12 @@ class Stack:
         else:
             dets = [Det(tuple(map(float, b.xyxy)), 1.0, b.name) for b in ugv_boxes]  # type: ignore[arg-type]
         self.det_ms.append((time.perf_counter() - t0) * 1000.0)
-        est = self._heading(world, dets, seq, now)
+        est = self._heading(world, dets, seq, now, image)
         return est, self._collision(world, image, seq), dets
 
-    def _heading(self, world: Any, dets: list[Det], seq: int, now: float) -> HeadingEstimate:
+    def _heading(
+        self, world: Any, dets: list[Det], seq: int, now: float, image: np.ndarray | None = None
+    ) -> HeadingEstimate:
         w, h = world.config.c1.width, world.config.c1.height
         if self.sources["heading"] == "model":
             stamp = int(now * 1e9)  # sim time: the heading filter runs on the stamps, so lockstep stays exact
@@ -170,7 +184,11 @@ class Stack:
                 height=h,
                 boxes=[Box(bbox_xyxy_px=d.xyxy, confidence=min(1.0, d.conf)) for d in dets],
             )
-            out = self._heading_core.update(msg, now)
+            core = self._heading_core
+            before = (core.crop_used, core.crop_fallback)
+            out = core.update(msg, now, image)
+            self.heading_crop_frames[0] += core.crop_used - before[0]
+            self.heading_crop_frames[1] += core.crop_fallback - before[1]
             return HeadingEstimate(header=_hdr(seq, "heading", out.valid), frame_seq=seq, targets=out.targets)
         truth = {t.name: t for t in world.truth()}
         targets = []
