@@ -118,7 +118,9 @@ def test_checkpoint_round_trip_onnx_and_eval(tmp_path: Path, capsys: pytest.Capt
     assert type(make_predictor(ckpt, "onnx")).__name__ == "OnnxPredictor"
     assert torch_out == pytest.approx(onnx_out, abs=1e-4)
     x = torch.from_numpy(preprocess(img, model.cfg))[None, None]
-    assert float(model(x)[0].clamp(-1, 1)) == pytest.approx(torch_out[0], abs=1e-6)
+    with torch.no_grad():
+        steer = float(model(x)[0].clamp(-1, 1))
+    assert steer == pytest.approx(torch_out[0], abs=1e-6)
     assert ev.eval_main(["--data", str(data), "--weights", str(ckpt), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {"accuracy", "precision", "recall", "f1", "auc", "steering_rmse"} <= set(out)
