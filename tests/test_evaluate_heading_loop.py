@@ -1,5 +1,5 @@
 """The shipped heading model in the closed loop: its adapter (settings, crop path) and a short run that must land
-aligned. Truth boxes from geometry keep it fast (no rendering)."""
+aligned (C1 rendered small: the model reads mask boxes)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,20 @@ OTHERS = {"detector": "truth", "collision": "truth", "landing": "truth"}
 def test_heading_model_flies_the_loop(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     inputs = "heading=model," + ",".join(f"{k}={v}" for k, v in OTHERS.items())
     rc = cl.main(
-        ["--json", "--out", str(tmp_path), "--inputs", inputs, "--trials", "2", "--seed", "40000", "--no-plot"]
+        [
+            "--json",
+            "--out",
+            str(tmp_path),
+            "--inputs",
+            inputs,
+            "--trials",
+            "2",
+            "--seed",
+            "40006",  # 40006, 40007: two approaches of 14 and 20 scored frames
+            "--no-plot",
+            "--c1-size",
+            "320",
+        ]
     )
     assert rc == 0
     out = json.loads([ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")][-1])
@@ -37,7 +50,9 @@ def test_crop_weights_make_the_loop_render_c1() -> None:
     assert stack.sources["heading"] == "model"
     assert stack.needs_image("c1") and not stack.needs_image("c2")
     box = Stack(want={"heading": "model", **OTHERS})
-    assert not box.needs_image("c1")  # the box model reads boxes only: no rendering for it
+    assert box.needs_image("c1")  # a box model gets the mask boxes it was trained on, not the projected cuboid
+    truth = Stack(want={"heading": "truth", **OTHERS})
+    assert not truth.needs_image("c1")
 
 
 @pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped heading model")

@@ -128,12 +128,12 @@ class Stack:
         return lambda: HeadingCore.from_settings(settings)
 
     def _load_collision(self) -> Any:
-        from services.collision.infer import DEFAULT_WEIGHTS, TorchPredictor
+        from services.collision.infer import DEFAULT_WEIGHTS, make_predictor
 
         path = self.weights.get("collision") or DEFAULT_WEIGHTS
         if not Path(path).exists():
             raise FileNotFoundError(f"no collision weights at {path}")
-        return TorchPredictor(path)
+        return make_predictor(path, backend="onnx", threads=1)  # the service's defaults (torch without the .onnx)
 
     def _load_landing(self) -> Any:
         from services.landing.infer import DEFAULT_WEIGHTS, make_estimator
@@ -152,9 +152,10 @@ class Stack:
 
     # --- C1: detector → heading, and collision
     def needs_image(self, camera: str) -> bool:
-        names = ("detector", "collision") if camera == "c1" else ("landing",)
-        crop = camera == "c1" and self.sources["heading"] == "model" and self._heading_crop
-        return crop or any(self.sources[n] == "model" for n in names)
+        # A heading model reads C1 too: the crop model its pixels, a box model the mask boxes it was trained on (the
+        # projected cuboid is looser; geo-res on it, 10 trials seed 40000: success 0.8, against 1.0 on mask boxes).
+        names = ("detector", "heading", "collision") if camera == "c1" else ("landing",)
+        return any(self.sources[n] == "model" for n in names)
 
     def c1(
         self, world: Any, image: np.ndarray | None, boxes: list[Any], seq: int, now: float
