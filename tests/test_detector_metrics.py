@@ -38,14 +38,28 @@ def _coco(preds: list[np.ndarray], gts: list[np.ndarray]) -> tuple[float, float]
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
-    anns = [{"id": k + 1, "image_id": i, "category_id": int(c), "bbox": [x1, y1, x2 - x1, y2 - y1],
-             "area": (x2 - x1) * (y2 - y1), "iscrowd": 0}
-            for k, (i, (c, x1, y1, x2, y2)) in enumerate((i, row) for i, g in enumerate(gts) for row in g)]
+    anns = [
+        {
+            "id": k + 1,
+            "image_id": i,
+            "category_id": int(c),
+            "bbox": [x1, y1, x2 - x1, y2 - y1],
+            "area": (x2 - x1) * (y2 - y1),
+            "iscrowd": 0,
+        }
+        for k, (i, (c, x1, y1, x2, y2)) in enumerate((i, row) for i, g in enumerate(gts) for row in g)
+    ]
     gt = COCO()
-    gt.dataset = {"images": [{"id": i} for i in range(len(gts))], "annotations": anns,
-                  "categories": [{"id": 0}, {"id": 1}]}
-    dets = [{"image_id": i, "category_id": int(c), "bbox": [x1, y1, x2 - x1, y2 - y1], "score": s}
-            for i, p in enumerate(preds) for x1, y1, x2, y2, s, c in p]
+    gt.dataset = {
+        "images": [{"id": i} for i in range(len(gts))],
+        "annotations": anns,
+        "categories": [{"id": 0}, {"id": 1}],
+    }
+    dets = [
+        {"image_id": i, "category_id": int(c), "bbox": [x1, y1, x2 - x1, y2 - y1], "score": s}
+        for i, p in enumerate(preds)
+        for x1, y1, x2, y2, s, c in p
+    ]
     with contextlib.redirect_stdout(io.StringIO()):
         gt.createIndex()
         ev = COCOeval(gt, gt.loadRes(dets), "bbox")

@@ -41,8 +41,19 @@ def test_upstream_sizes_and_classes() -> None:
 
 
 def _fit(data: Path, out: Path, epochs: int = 1, **kw: object) -> list[dict[str, float]]:
-    cfg = TrainConfig(data=str(data), out=str(out), scale="tiny", imgsz=64, epochs=epochs, batch=4, workers=0,
-                      warmup_iters=2, nbs=4, limit=8, **kw)  # type: ignore[arg-type]
+    cfg = TrainConfig(
+        data=str(data),
+        out=str(out),
+        scale="tiny",
+        imgsz=64,
+        epochs=epochs,
+        batch=4,
+        workers=0,
+        warmup_iters=2,
+        nbs=4,
+        limit=8,
+        **kw,
+    )  # type: ignore[arg-type]
     return Trainer(cfg).fit()
 
 
@@ -61,8 +72,29 @@ def test_seeded_training_is_deterministic(tmp_path: Path) -> None:
 def test_checkpoint_round_trip_and_resume(tmp_path: Path) -> None:
     data = make_dataset(tmp_path / "d", n_train=8, n_val=2, size=64)
     run = tmp_path / "run"
-    assert train_main(["--data", str(data), "--out", str(run), "--scale", "tiny", "--imgsz", "64", "--epochs", "1",
-                       "--batch", "4", "--workers", "0", "--limit", "8"]) == 0
+    assert (
+        train_main(
+            [
+                "--data",
+                str(data),
+                "--out",
+                str(run),
+                "--scale",
+                "tiny",
+                "--imgsz",
+                "64",
+                "--epochs",
+                "1",
+                "--batch",
+                "4",
+                "--workers",
+                "0",
+                "--limit",
+                "8",
+            ]
+        )
+        == 0
+    )
     for name in ("best.pt", "last.pt", "results.csv", "results.png"):
         assert (run / name).exists(), name
     model, ckpt = load_checkpoint(run / "best.pt")  # rebuilt from the file alone

@@ -19,8 +19,14 @@ from services.runtime import Node, NodeSettings
 
 
 def frame(seq: int, w: int = 64, h: int = 48, data: bytes | None = None) -> Frame:
-    return Frame(header=Header(stamp_ns=1_000 + seq, seq=seq, source="camera"), camera="c1", width=w, height=h,
-                 encoding="mono8", data=bytes(w * h) if data is None else data)
+    return Frame(
+        header=Header(stamp_ns=1_000 + seq, seq=seq, source="camera"),
+        camera="c1",
+        width=w,
+        height=h,
+        encoding="mono8",
+        data=bytes(w * h) if data is None else data,
+    )
 
 
 class FakeModel:
@@ -51,7 +57,7 @@ def test_core_marks_outputs_invalid_when_blind() -> None:
         raise RuntimeError("no runtime")
 
     for model in (None, broken):
-        (_, d), = DetectorCore(model).update([("uav1", frame(5))])
+        ((_, d),) = DetectorCore(model).update([("uav1", frame(5))])
         assert not d.header.valid and d.boxes == [] and d.frame_seq == 5
     core = DetectorCore(FakeModel())
     out = core.update([("uav1", frame(1, data=b"short")), ("uav2", frame(2))])
@@ -63,8 +69,21 @@ def test_service_answers_frames_over_zenoh(router: str, tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = YOLO(config_for("tiny")).eval()
     onnx_path = export_onnx(model, 64, tmp_path / "tiny.onnx")
-    proc = uavugv("run", "detector", "--connect", router, "--weights", str(onnx_path), "--fleet",
-                  "--threads", "1", "--duration-s", "60", stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = uavugv(
+        "run",
+        "detector",
+        "--connect",
+        router,
+        "--weights",
+        str(onnx_path),
+        "--fleet",
+        "--threads",
+        "1",
+        "--duration-s",
+        "60",
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     got: list[tuple[str, Detections]] = []
     try:
         s = NodeSettings(connect=[router])
