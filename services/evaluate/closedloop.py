@@ -39,7 +39,7 @@ PAD_HALF_M = 0.25
 class TrialConfig:
     fps: float = 10.0
     c1_size: int = 320
-    c2_size: int = 160
+    c2_size: int = 320  # PadNet's training C2 (data/land_s1: 320x320); at 160 its confidence on a pad was lower
     max_time_s: float = 45.0
     ugv_speed_mps: tuple[float, float] = (0.1, 0.4)
     ugv_count: tuple[int, int] = (1, 3)
@@ -228,6 +228,42 @@ def run_trial(
     return trial
 
 
+_W: dict[str, Any] = {}  # a worker process's world, stack and settings (--workers)
+
+
+def _worker_init(tc: TrialConfig, stack_kw: dict[str, Any], settings: ControllerSettings, world_seed: int) -> None:
+    logging.basicConfig(level="WARNING")  # the world's seed draws its floor textures: the same as one process's
+    _W.update(world=make_world(tc, world_seed), stack=Stack(**stack_kw), settings=settings, tc=tc)
+
+
+def _worker_trial(seed: int) -> tuple[Trial, list[float], list[int]]:
+    stack: Stack = _W["stack"]
+    n_det, crop = len(stack.det_ms), list(stack.heading_crop_frames)
+    trial = run_trial(_W["world"], stack, _W["settings"], _W["tc"], seed)
+    frames = [a - b for a, b in zip(stack.heading_crop_frames, crop, strict=True)]
+    return trial, stack.det_ms[n_det:], frames
+
+
+def run_parallel(
+    stack: Stack,
+    stack_kw: dict[str, Any],
+    settings: ControllerSettings,
+    tc: TrialConfig,
+    seeds: list[int],
+    workers: int,
+) -> Any:
+    """Trials in `workers` processes (each its own world and models), yielded in seed order; the per-frame
+    detector times and crop counts land in `stack`, so the summary is the same as one process would give."""
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(workers, _worker_init, (tc, stack_kw, settings, seeds[0])) as pool:
+        for trial, det_ms, crop in pool.imap(_worker_trial, seeds):
+            stack.det_ms.extend(det_ms)
+            stack.heading_crop_frames[0] += crop[0]
+            stack.heading_crop_frames[1] += crop[1]
+            yield trial
+
+
 def summarise(
     trials: list[Trial], stack: Stack, tc: TrialConfig, wall_s: float, transport: str = "inproc"
 ) -> dict[str, Any]:
@@ -285,6 +321,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
+    p.add_argument("--workers", type=int, default=1, help="inproc: trials in this many processes (same outcomes)")
     p.add_argument("--json", action="store_true", help="print one JSON object (else a short text summary)")
     p.add_argument("--out", default="runs/closedloop", help="folder for summary.csv/.md and worst_trial.png")
     p.add_argument("--fps", type=float, default=TrialConfig.fps)
@@ -346,14 +383,26 @@ def main(argv: list[str] | None = None) -> int:
     )
     want = dict(kv.split("=", 1) for kv in args.inputs.split(",") if kv)
     weights = dict(kv.split("=", 1) for kv in args.weights.split(",") if kv)
-    stack = Stack(
+    stack_kw: dict[str, Any] = dict(
         want=want,
         heading_noise_deg=args.heading_noise_deg,
         weights=weights,
         heading_settings={"smoothing": "none", **_pairs(args.heading_set)},
     )
+    stack = Stack(**stack_kw)
     t0 = time.monotonic()
     trials: list[Trial] = []
+    if args.workers > 1 and args.transport == "inproc":
+        seeds = [args.seed + i for i in range(args.trials)]
+        for i, t in enumerate(run_parallel(stack, stack_kw, settings, tc, seeds, args.workers)):
+            trials.append(t)
+            print(
+                f"trial {i + 1}/{args.trials} seed {t.seed}: {t.outcome} success={t.success} "
+                f"share<1°={t.share_ok:.2f} max={t.max_deg:.2f}° t={t.time_s:.1f}s",
+                file=sys.stderr,
+                flush=True,
+            )
+        return _finish(args, trials, stack, tc, settings, time.monotonic() - t0)
     world = make_world(tc, args.seed)
     link = None
     if args.transport == "zenoh":
@@ -376,7 +425,19 @@ def main(argv: list[str] | None = None) -> int:
         world.close()
         if link is not None:
             link.close()
-    summary = summarise(trials, stack, tc, time.monotonic() - t0, args.transport)
+    return _finish(args, trials, stack, tc, settings, time.monotonic() - t0)
+
+
+def _finish(
+    args: argparse.Namespace,
+    trials: list[Trial],
+    stack: Stack,
+    tc: TrialConfig,
+    settings: ControllerSettings,
+    wall_s: float,
+) -> int:
+    summary = summarise(trials, stack, tc, wall_s, args.transport)
+    summary["workers"] = args.workers if args.transport == "inproc" else 1
     summary["controller"] = msgspec.to_builtins(settings)
     from services.evaluate.report import write_report
 
