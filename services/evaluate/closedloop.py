@@ -321,7 +321,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
-    p.add_argument("--workers", type=int, default=1, help="inproc: trials in this many processes (same outcomes)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="inproc: trials in this many processes, each with its own world and models",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object (else a short text summary)")
     p.add_argument("--out", default="runs/closedloop", help="folder for summary.csv/.md and worst_trial.png")
     p.add_argument("--fps", type=float, default=TrialConfig.fps)
