@@ -5,6 +5,8 @@
 from __future__ import annotations
 
 import importlib
+import logging
+import os
 import sys
 
 # Longest matching prefix wins; the target is "module:function" taking the remaining argv.
@@ -45,7 +47,13 @@ def run_service(argv: list[str]) -> int:
         print(f"usage: uavugv run NAME [flags]   (NAME: {', '.join(SERVICES)})", file=sys.stderr)
         return 2
     mod = importlib.import_module(f"services.{argv[0]}.main")
-    return int(mod.main(argv[1:]) or 0)
+    code = int(mod.main(argv[1:]) or 0)
+    # The service has closed its Zenoh session; what is left is interpreter teardown of torch / ONNX Runtime /
+    # pybullet, which can take seconds on a loaded machine. Skip it so SIGTERM ends a service well within 2 s.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _usage() -> str:
