@@ -49,7 +49,7 @@ TOPICS: dict[str, Topic] = {
         Topic("detections", "detector", "detections", Detections, 30.0),
         Topic("heading", "heading", "estimate", HeadingEstimate, 30.0),
         Topic("collision", "collision", "risk", CollisionRisk, 30.0),
-        Topic("landing", "landing", "status", LandingStatus, 30.0),
+        Topic("landing", "landing", "pad", LandingStatus, 30.0),
         Topic("cmd_vel", "controller", "cmd_vel", VelocityCommand, 30.0),
         Topic("mocap", "mocap", "pose", MocapPose, 100.0),
         Topic("status", "{service}", "status", ServiceStatus, 1.0),

@@ -270,3 +270,16 @@ def test_topic_registry() -> None:
     assert TOPICS["frame_c1"].newest_only and TOPICS["frame_c1"].type is Frame
     # A frame at the largest size the schema allows fits under the frame topics' cap.
     assert TOPICS["frame_c1"].max_bytes >= 16 * 1024 * 1024
+
+
+def test_no_two_topics_share_a_key() -> None:
+    """A service's own status and its output must never collide (landing/status once did)."""
+    from schemas.topics import TOPICS
+
+    publishers = {t.publisher for t in TOPICS.values() if t.publisher != "{service}"}
+    keys: dict[str, str] = {}
+    for t in TOPICS.values():
+        for service in publishers if t.publisher == "{service}" else {t.publisher}:
+            key = t.key("uav1", service)
+            assert key not in keys, f"{t.name} and {keys[key]} share {key}"
+            keys[key] = t.name
