@@ -129,6 +129,8 @@ def test_profile_starts_restarts_and_stops(tmp_path: Path) -> None:
         f"tcp/127.0.0.1:{port}",
         "--gateway-port",
         str(gw),
+        "--source",
+        "camera",
         "--service-args",
         f"camera=--source {frames}",
     ) as u:
@@ -176,6 +178,8 @@ def test_drone_router_links_to_ground(tmp_path: Path) -> None:
             f"tcp/127.0.0.1:{ground_port}",
             "--vehicle",
             "uav2",
+            "--source",
+            "camera",
             "--service-args",
             f"camera=--source {frames}",
         ) as drone:

@@ -2,8 +2,8 @@
 
 Docker networks carry no multicast, so every service connects to the `router` service by name. Compose profiles
 are OR-ed (a service runs when any of its profiles is active), so each launcher run `up --profile P --source S`
-gets one compose profile: `P` for the default source and `P-S` for the others; `docker compose --profile all-sim up`
-is `uavugv up --profile all --source sim`.
+gets one compose profile: `P` for the default source (sim) and `P-S` for the others; `docker compose --profile all-camera up`
+is `uavugv up --profile all --source camera`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ HEADER = """\
 # (tests/test_launcher_compose.py fails when the two disagree).
 #
 #   docker compose -f deploy/docker-compose.yml --profile all up        # = uavugv up --profile all
-#   docker compose -f deploy/docker-compose.yml --profile all-sim up    # = uavugv up --profile all --source sim
+#   docker compose -f deploy/docker-compose.yml --profile all-camera up # = uavugv up --profile all --source camera
 #
 # The camera reads UAVUGV_CAMERA_SOURCE (a path under /app/data, mounted from ./data, or a device index).
 # The gateway is published on the host's loopback only, like `uavugv up`.

@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SERVICES_DIR = ROOT / "services"
 PROFILES_FILE = ROOT / "deploy" / "profiles.toml"
 SOURCES = ("camera", "sim")
-DEFAULT_SOURCE = "camera"
+DEFAULT_SOURCE = "sim"  # a new user sees the whole system run with nothing attached
 
 
 class ProfileError(ValueError):
