@@ -22,7 +22,9 @@ class HeadingSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     duration_s: Annotated[float, Meta(gt=0.0, le=1e6)] | None = None  # run this long, then exit
     max_frames: Annotated[int, Meta(ge=1)] | None = None  # exit after this many detection messages
     # Smoothing: alpha-beta (no standing lag on a steady turn), ema, or none. Measured lag goes in the status.
-    smoothing: Literal["alpha_beta", "ema", "none"] = "alpha_beta"
+    # Off by default: the filter works in image terms and reads the UAV's own yaw as target motion, so in the
+    # closed loop it overshot (10 trials, seed 40000: success 0.1 with alpha-beta, 0.8 without).
+    smoothing: Literal["alpha_beta", "ema", "none"] = "none"
     alpha: Annotated[float, Meta(gt=0.0, le=1.0)] = 0.5
     beta: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.1
     nominal_rate_hz: Annotated[float, Meta(gt=0.0, le=1000.0)] = 30.0  # for the lag measurement
