@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
 from services.landing.core import LandingCore
 from services.landing.infer import DEFAULT_WEIGHTS, make_estimator
 from services.landing.settings import LandingSettings
 from services.runtime import Node, load_settings
+from services.runtime.frameloop import run_frame_service
 
 log = logging.getLogger("landing")
 
@@ -28,25 +28,5 @@ def main(argv: list[str] | None = None) -> int:
     log.info("landing detector: %s (%s)", s.method, type(estimator).__name__)
     core = LandingCore(estimator, "landing", s.max_age_s)
     with Node("landing", s) as node:
-        frames = node.subscribe("frame_c2", max_age_s=s.max_age_s)
-        out = node.publisher("landing")
-        last_invalid = 0.0
-
-        def step(now: float) -> None:
-            nonlocal last_invalid
-            for _, frame in frames.drain():
-                node.freshness.seen("frame_c2", now)
-                t0 = time.perf_counter()
-                out.put(core.update(frame, time.time_ns()))
-                node.metrics["infer_ms"] = (time.perf_counter() - t0) * 1e3
-                if s.max_frames and core.frames + core.rejected >= s.max_frames:
-                    node.stop.set()
-            now_ns = time.time_ns()
-            if core.stale(now_ns) and now - last_invalid >= s.period_s:
-                out.put(core.invalid(now_ns))
-                last_invalid = now
-            node.metrics["frames"] = core.frames
-            node.metrics["rejected"] = core.rejected
-
-        node.spin(step, period_s=s.period_s, duration_s=s.duration_s or None)
+        run_frame_service(node, core, "frame_c2", "landing", s)
     return 0
