@@ -13,28 +13,16 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
 from schemas.messages import Box, Detections, Frame, Header
+from services.common.frames import decode_gray
 
 log = logging.getLogger(__name__)
 GrayImage = npt.NDArray[np.uint8]
 BoxArray = npt.NDArray[np.float32]  # (n, 6): x1, y1, x2, y2, score, class in source pixels
 Model = Callable[[list[GrayImage]], list[BoxArray]]
-
-
-def decode_frame(frame: Frame) -> GrayImage | None:
-    """The frame's pixels as a (height, width) uint8 array, or None when the payload does not match."""
-    if frame.encoding == "mono8":
-        if len(frame.data) != frame.width * frame.height:
-            return None
-        return np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width)
-    img = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
-    if img is None or img.shape != (frame.height, frame.width):
-        return None
-    return np.asarray(img, np.uint8)
 
 
 def to_boxes(arr: BoxArray) -> list[Box]:
@@ -84,7 +72,7 @@ class DetectorCore:
 
     def _run(self, batch: list[tuple[str, Frame]]) -> list[tuple[str, Detections]]:
         t0 = time.perf_counter()
-        images = [decode_frame(f) for _, f in batch]
+        images = [decode_gray(f) for _, f in batch]
         good = [i for i, im in enumerate(images) if im is not None]
         results: dict[int, BoxArray] = {}
         if self.model is not None and good:
