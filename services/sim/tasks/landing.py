@@ -36,7 +36,7 @@ class LandingTask:
 
     def __init__(
         self,
-        height_m: tuple[float, float] = (0.5, 3.0),
+        height_m: tuple[float, float] = (0.3, 3.0),
         visible_min: float = 0.6,
         slice_max: float = 0.25,
         light_gain: tuple[float, float] = (0.55, 1.4),
@@ -118,9 +118,15 @@ class LandingTask:
         return frac == 0.0
 
     # --- scenes
+    def _height(self, rng: np.random.Generator) -> float:
+        # Log-uniform: as many frames between 0.3 and 0.9 m as between 0.9 and 2.7 m. The last half metre of a
+        # descent is where the controller decides on touchdown from the pad's apparent size, so it must be covered.
+        lo, hi = self.height_m
+        return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
     def _draw(self, world: Any, rng: np.random.Generator, kind: str, seed: int) -> tuple[Scene, float]:
         scene: Scene = world.sample_scene(rng, seed)
-        height = float(rng.uniform(*self.height_m))
+        height = self._height(rng)
         ugv = scene.ugvs[0]
         yaw = float(rng.uniform(-math.pi, math.pi))
         # Ground footprint half-width of C2 at this height: how far off the pad the UAV may sit.
@@ -130,7 +136,7 @@ class LandingTask:
             far = max(3.0, 2.5 * reach + 1.0)
             ang = float(rng.uniform(-math.pi, math.pi))
             x, y = ugv.x + far * math.cos(ang), ugv.y + far * math.sin(ang)
-            z = float(rng.uniform(*self.height_m)) + 0.12 + PAD_Z
+            z = self._height(rng) + 0.12 + PAD_Z
         else:
             lim = {"full": 0.8, "pad_decoy": 0.6, "partial": 1.15, "slice": 1.45, "decoy_slice": 1.45}[kind] * reach
             r = (
