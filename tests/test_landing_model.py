@@ -154,3 +154,14 @@ def test_checkpoint_round_trip_onnx_and_eval(tmp_path: Path, capsys: pytest.Capt
     assert {"precision", "recall", "offset_error", "per_kind"} <= set(lines[0])
     assert lines[1]["precision"] == 1.0  # the classical detector on clean synthetic pads and decoys
     assert isinstance(ClassicalEstimator().estimate(img).visible, bool)
+
+
+def test_several_datasets_join_split_by_split(tmp_path: Path) -> None:
+    a, b = make_dataset(tmp_path / "a", n=40, seed=1), make_dataset(tmp_path / "b", n=35, seed=2)
+    joined = load_landing(f"{a},{b}", "train")
+    one, two = load_landing(a, "train"), load_landing(b, "train")
+    assert len(joined) == len(one) + len(two) == 60
+    assert np.array_equal(joined.target, np.concatenate([one.target, two.target]))
+    assert joined.names[0].startswith(str(a)) and joined.names[-1].startswith(str(b))
+    with pytest.raises(FileNotFoundError):
+        load_landing(f"{a},{tmp_path / 'missing'}")

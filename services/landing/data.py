@@ -43,7 +43,23 @@ def read_rows(root: Path) -> list[dict[str, str]]:
 
 
 def load_landing(root: str | Path, split: str = "all", limit: int = 0) -> LandingSet:
-    root = Path(root)
+    """One dataset, or several joined: `root` may be "DIR1,DIR2" (each split taken from each; `limit` per set)."""
+    roots = [Path(r) for r in str(root).split(",") if r]
+    if not roots:
+        raise ValueError("no dataset folder given")
+    parts = [_load_one(r, split, limit) for r in roots]
+    if len(parts) == 1:
+        return parts[0]
+    return LandingSet(
+        images=[im for p in parts for im in p.images],
+        visible=np.concatenate([p.visible for p in parts]),
+        target=np.concatenate([p.target for p in parts]),
+        kinds=[k for p in parts for k in p.kinds],
+        names=[f"{r}/{n}" for r, p in zip(roots, parts, strict=True) for n in p.names],
+    )
+
+
+def _load_one(root: Path, split: str, limit: int) -> LandingSet:
     rows = [r for r in read_rows(root) if split == "all" or r["split"] == split]
     rows = rows[:limit] if limit > 0 else rows
     images = []
