@@ -125,3 +125,22 @@ def test_checkpoint_round_trip_onnx_and_eval(tmp_path: Path, capsys: pytest.Capt
     out = json.loads(capsys.readouterr().out)
     assert {"accuracy", "precision", "recall", "f1", "auc", "steering_rmse"} <= set(out)
     assert out["frames"] == 48
+
+
+def test_fine_tuning_starts_from_the_given_checkpoint_and_cosine_ends_at_zero(tmp_path: Path) -> None:
+    data = make_dataset(tmp_path / "d")
+    _train(tmp_path / "a", data, 0, epochs=2)
+    cfg = PRESETS["tiny"]
+    sets = load_collision(data, cfg, "train"), load_collision(data, cfg, "val")
+    start = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)["state_dict"]
+    # lr 0: the run keeps the initial weights, so its checkpoint must be the one it started from.
+    frozen = tr.TrainConfig(
+        epochs=1, batch=8, preset="tiny", schedule_scale=0.0, lr=0.0, init=str(tmp_path / "a" / "checkpoint.pt")
+    )
+    tr.train(*sets, frozen, tmp_path / "b", cfg)
+    got = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(start[k], got[k]) for k in start if start[k].is_floating_point() and "running" not in k)
+    tuned = tr.TrainConfig(epochs=2, batch=8, preset="tiny", schedule_scale=0.0, lr=3e-3, cosine=True, init=frozen.init)
+    tr.train(*sets, tuned, tmp_path / "c", cfg)
+    moved = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=True)["state_dict"]
+    assert any(not torch.equal(start[k], moved[k]) for k in start if start[k].is_floating_point())

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 
 from services.collision.data import CollisionSet, load_collision
 from services.collision.model import PRESETS, DroNet, DroNetConfig, n_params
-from services.common.checkpoint import save_checkpoint
+from services.common.checkpoint import load_checkpoint, save_checkpoint
 from services.common.metrics import binary_metrics
 
 log = logging.getLogger("collision.train")
@@ -50,6 +50,8 @@ class TrainConfig:
     flip: bool = True  # horizontal flip with steering negated: the label stays consistent
     brightness: float = 0.2  # random gain in [1 - b, 1 + b]
     threads: int = 1
+    init: str = ""  # start from this checkpoint's weights (fine-tuning) instead of a fresh initialisation
+    cosine: bool = False  # decay lr to 0 along a cosine over the run (DroNet keeps it constant)
 
 
 def beta(epoch: int, tc: TrainConfig) -> float:
@@ -127,7 +129,13 @@ def train(
     g = seed_all(tc.seed)
     cfg = cfg or PRESETS[tc.preset]
     model = DroNet(cfg)
+    if tc.init:
+        model.load_state_dict(load_checkpoint(tc.init, KIND)["state_dict"])
     opt = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    steps = max(1, tc.epochs * -(-len(train_set) // tc.batch))
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, (lambda i: 0.5 * (1 + math.cos(math.pi * min(i, steps) / steps))) if tc.cosine else (lambda i: 1.0)
+    )
     x_all, s_all = to_tensor(train_set.images), torch.from_numpy(train_set.steering)
     c_all = torch.from_numpy(train_set.collision)
     log.info("DroNet %s: %d params; %d train / %d val frames", tc.preset, n_params(model), len(train_set), len(val_set))
@@ -148,6 +156,7 @@ def train(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            sched.step()
             total += loss.item() * len(idx)
             n += len(idx)
         vm = evaluate(model, val_set)
