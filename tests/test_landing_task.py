@@ -63,3 +63,22 @@ def test_each_kind_is_drawn_as_labelled(world: World) -> None:
         if r["kind"] in ("slice", "decoy_slice"):
             assert 0 < r["visible_frac"] <= task.slice_max
     assert math.isfinite(sum(r["size"] for r in rows))
+
+
+def test_a_chosen_kind_cycle_is_followed_and_bad_kinds_refused(world: World) -> None:
+    task = LandingTask(kinds=("decoy", "full"))
+    rows = [task.sample(world, np.random.default_rng([6, i]), i)[1] for i in range(3)]
+    assert [r["kind"] for r in rows] == ["decoy", "full", "decoy"]
+    assert [r["pad_visible"] for r in rows] == [0, 1, 0]
+    with pytest.raises(ValueError, match="landing kinds"):
+        LandingTask(kinds=("full", "ring"))
+
+
+def test_heights_cover_the_last_half_metre() -> None:
+    task = LandingTask()
+    rng = np.random.default_rng(0)
+    h = np.array([task._height(rng) for _ in range(4000)])
+    lo, hi = task.height_m
+    assert h.min() >= lo and h.max() <= hi
+    # log-uniform: the share below 0.9 m is log(0.9/0.3) / log(3.0/0.3) = 0.477
+    assert abs((h < 0.9).mean() - math.log(0.9 / lo) / math.log(hi / lo)) < 0.03

@@ -240,6 +240,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--episode-frames", type=int, default=None, help="detection: frames per driving episode (20)")
     p.add_argument("--fps", type=float, default=None, help="detection: frame rate within an episode (5)")
+    p.add_argument(
+        "--kinds",
+        default=None,
+        help="landing: the frame kinds to cycle through, comma-separated (default: the task's 60%%-positive cycle)",
+    )
     p.add_argument("--force", action="store_true", help="write into a folder that already holds a dataset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -255,7 +260,18 @@ def main(argv: list[str] | None = None) -> int:
         print("--frames must be at least 1", file=sys.stderr)
         return 2
     cfg = build_config(a)
-    opts = {"episode_frames": a.episode_frames, "fps": a.fps}
+    opts: dict[str, Any] = {"episode_frames": a.episode_frames, "fps": a.fps}
+    if a.kinds:
+        if a.task != "landing":
+            print("--kinds applies to --task landing only", file=sys.stderr)
+            return 2
+        from services.sim.tasks.landing import KINDS
+
+        kinds = tuple(k.strip() for k in a.kinds.split(",") if k.strip())
+        if not kinds or set(kinds) - set(KINDS):
+            print(f"--kinds: each must be one of {', '.join(sorted(set(KINDS)))}", file=sys.stderr)
+            return 2
+        opts["kinds"] = kinds
     summary = generate(out, a.frames, a.seed, cfg, a.task, a.workers, opts, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "task_options")}))
     return 0

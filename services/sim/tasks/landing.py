@@ -41,7 +41,12 @@ class LandingTask:
         slice_max: float = 0.25,
         light_gain: tuple[float, float] = (0.55, 1.4),
         max_tries: int = 200,
+        kinds: tuple[str, ...] = KINDS,
     ) -> None:
+        unknown = set(kinds) - set(KINDS)
+        if not kinds or unknown:
+            raise ValueError(f"landing kinds must be a non-empty list of {sorted(set(KINDS))}; got {sorted(unknown)}")
+        self.kinds = tuple(kinds)
         self.height_m = height_m
         self.visible_min = visible_min
         self.slice_max = slice_max
@@ -164,8 +169,9 @@ class LandingTask:
         return scene, z - 0.12 - PAD_Z
 
     def sample(self, world: Any, rng: np.random.Generator, index: int) -> tuple[np.ndarray, dict[str, Any]]:
-        """One frame: (C2 image (H, W) uint8, label row). The kind cycles with the index (60% show a pad)."""
-        kind = KINDS[index % len(KINDS)]
+        """One frame: (C2 image (H, W) uint8, label row). The kind cycles with the index through `kinds` (by
+        default 60% show a pad; a hard-negative set for training repeats the decoy kinds)."""
+        kind = self.kinds[index % len(self.kinds)]
         for _ in range(self.max_tries):
             scene, height = self._draw(world, rng, kind, seed=int(rng.integers(2**31)))
             lab = self.measure(world.config, scene.uav, [(t.x, t.y, t.yaw) for t in scene.ugvs])
