@@ -37,6 +37,17 @@ def uavugv(*args: str, **kw: object) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=ROOT, env=env, **kw)  # type: ignore[call-overload]
 
 
+def stop(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
+    """SIGTERM, then wait; a process still running after `timeout` is killed and None returned (never a code)."""
+    proc.terminate()
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        return None
+
+
 def _port_open(port: int) -> bool:
     with socket.socket() as s:
         s.settimeout(0.2)
@@ -52,9 +63,4 @@ def router() -> Iterator[str]:
         wait_until(lambda: _port_open(port), 15, "router to listen")
         yield f"tcp/127.0.0.1:{port}"
     finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop(proc)

@@ -9,21 +9,11 @@ from typing import Any
 
 import httpx
 import pytest
-from conftest import _port_open, free_port, uavugv, wait_until
+from conftest import _port_open, free_port, stop, uavugv, wait_until
 
 from schemas import TOPICS, Header, ServiceStatus
 from services.gateway.core import HealthBook
 from services.runtime import Node, NodeSettings
-
-
-def _stop(proc: subprocess.Popen[bytes]) -> int:
-    proc.terminate()
-    try:
-        return proc.wait(5)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.fixture(scope="module")
@@ -48,11 +38,11 @@ def system() -> Iterator[tuple[str, str]]:
         url = f"http://127.0.0.1:{gport}"
         wait_until(lambda: _get(url, "/health") is not None, 30, "the gateway to serve")
         yield router, url
-        assert _stop(gproc) == 0
+        assert stop(gproc) == 0
     finally:
         if gproc is not None and gproc.poll() is None:
-            _stop(gproc)
-        _stop(rproc)
+            stop(gproc)
+        stop(rproc)
 
 
 def _get(url: str, path: str) -> Any:

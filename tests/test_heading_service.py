@@ -7,7 +7,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
-from conftest import uavugv, wait_until
+from conftest import stop, uavugv, wait_until
 
 from schemas.messages import Box, Detections, Header, HeadingEstimate
 from services.heading.core import HeadingCore
@@ -97,13 +97,7 @@ def test_service_over_zenoh(router: str, tmp_path: Path) -> None:
 
             wait_until(invalid_after_silence, 10, "an invalid estimate once detections stop")
     finally:
-        proc.terminate()
-        try:
-            rc = proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            raise
+        rc = stop(proc, 10)
     assert rc == 0
 
 
@@ -167,9 +161,4 @@ def test_service_uses_frames_for_the_crop_model_over_zenoh(router: str, tmp_path
 
             wait_until(pump, 60, "the heading service to use the crop model")
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop(proc, 10)
