@@ -265,13 +265,13 @@ def main(argv: list[str] | None = None) -> int:
         if a.task != "landing":
             print("--kinds applies to --task landing only", file=sys.stderr)
             return 2
-        from services.sim.tasks.landing import KINDS
+        from services.sim.tasks.landing import check_kinds
 
-        kinds = tuple(k.strip() for k in a.kinds.split(",") if k.strip())
-        if not kinds or set(kinds) - set(KINDS):
-            print(f"--kinds: each must be one of {', '.join(sorted(set(KINDS)))}", file=sys.stderr)
+        try:
+            opts["kinds"] = check_kinds(tuple(k.strip() for k in a.kinds.split(",") if k.strip()))
+        except ValueError as exc:
+            print(f"--kinds: {exc}", file=sys.stderr)
             return 2
-        opts["kinds"] = kinds
     summary = generate(out, a.frames, a.seed, cfg, a.task, a.workers, opts, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "task_options")}))
     return 0

@@ -29,6 +29,14 @@ DECOYS = ("decoy_checker", "decoy_ring", "decoy_cross")
 PAD_Z = HUSKY_TOP_M + 0.005
 
 
+def check_kinds(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    """A frame-kind cycle, validated: non-empty, every kind one this task draws."""
+    unknown = set(kinds) - set(KINDS)
+    if not kinds or unknown:
+        raise ValueError(f"landing kinds must be a non-empty list of {sorted(set(KINDS))}; got {sorted(unknown)}")
+    return tuple(kinds)
+
+
 class LandingTask:
     name = "landing"
     camera = "c2"
@@ -43,10 +51,7 @@ class LandingTask:
         max_tries: int = 200,
         kinds: tuple[str, ...] = KINDS,
     ) -> None:
-        unknown = set(kinds) - set(KINDS)
-        if not kinds or unknown:
-            raise ValueError(f"landing kinds must be a non-empty list of {sorted(set(KINDS))}; got {sorted(unknown)}")
-        self.kinds = tuple(kinds)
+        self.kinds = check_kinds(kinds)
         self.height_m = height_m
         self.visible_min = visible_min
         self.slice_max = slice_max
