@@ -113,17 +113,21 @@ class Stack:
         return Detector(path, threads=1)
 
     def _load_heading(self) -> Any:
-        from services.heading.core import SHIPPED, HeadingCore
+        from services.heading.core import SHIPPED, HeadingCore, crop_path
         from services.heading.settings import HeadingSettings
 
         path = self.weights.get("heading")
         if path is None and not SHIPPED.exists():
             raise FileNotFoundError(f"no shipped heading weights at {SHIPPED}")
+        # A .pt is a crop model (it reads C1, the shipped box model backs it); a .json names a box model, which then
+        # runs alone (`--heading-set crop=true` puts the shipped crop model back in front of it).
         given: dict[str, Any] = {"weights": path}
-        if path is not None and path.endswith(".pt"):  # a crop model: it reads C1, the shipped box model backs it
+        if path is not None and path.endswith(".pt"):
             given = {"weights": None, "crop_weights": path}
+        elif path is not None:
+            given["crop"] = False
         settings = msgspec.convert({**given, **self.heading_settings}, HeadingSettings)
-        self._heading_crop = settings.crop_weights is not None
+        self._heading_crop = crop_path(settings) is not None
         HeadingCore.from_settings(settings)  # fails here, not mid-trial, when the weights do not load
         return lambda: HeadingCore.from_settings(settings)
 

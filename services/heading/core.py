@@ -25,6 +25,16 @@ from services.heading.smoothing import HeadingFilter, LagReport, measure_lag
 from services.heading.tracker import Tracker, TrackerConfig
 
 SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
+SHIPPED_CROP = SHIPPED.with_name("heading_crop.pt")
+
+
+def crop_path(settings: HeadingSettings) -> Path | None:
+    """The crop model these settings use, or None for the box model alone (crop off, or none shipped)."""
+    if not settings.crop:
+        return None
+    if settings.crop_weights:
+        return Path(settings.crop_weights)  # asked for by name: a missing file is an error when it loads
+    return SHIPPED_CROP if SHIPPED_CROP.exists() else None
 
 
 @dataclass
@@ -93,6 +103,7 @@ class HeadingCore:
         self.filters = {k: f for k, f in self.filters.items() if k in live}
         if not tracks:
             return Output([], det.header.valid, det.frame_seq, det.header.stamp_ns)
+        self._crop_model(det.width, det.height)  # loads on first use, outside the timed model call
         t0 = time.perf_counter()
         xyxy = np.array([t.box for t in tracks])
         mean, std = self._predict(xyxy, det, image)
@@ -118,16 +129,17 @@ class HeadingCore:
         return Output(out, det.header.valid, det.frame_seq, det.header.stamp_ns, ann_ms)
 
     def _crop_model(self, width: int, height: int) -> Any:
-        """The crop model (crop.py, torch), loaded on first use; imported by name so the box-only path never
-        needs torch."""
-        if self._crop is None and self.settings.crop_weights:
+        """The crop model (crop.py; ONNX Runtime, torch to load it), loaded on first use; imported by name so the
+        box-only path never needs torch."""
+        path = crop_path(self.settings)
+        if self._crop is None and path is not None:
             s = self.settings
             camera = Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
-            self._crop = importlib.import_module("services.heading.crop").load_crop(s.crop_weights, camera)
+            self._crop = importlib.import_module("services.heading.crop").load_crop(path, camera)
         return self._crop
 
     def _predict(self, xyxy: np.ndarray, det: Detections, image: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        crop_model = self._crop_model(det.width, det.height) if self.settings.crop_weights else None
+        crop_model = self._crop_model(det.width, det.height)
         if crop_model is not None and image is not None and image.shape[:2] == (det.height, det.width):
             mod = importlib.import_module("services.heading.crop")
             crops = np.stack([mod.crop_box(image, b) for b in xyxy])

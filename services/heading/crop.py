@@ -119,8 +119,9 @@ def offset(features: str, box: np.ndarray) -> np.ndarray:
 
 
 class CropModel:
-    def __init__(self, net: Any, norm: Normaliser, features: str, camera: Camera | None) -> None:
+    def __init__(self, net: Any, norm: Normaliser, features: str, camera: Camera | None, session: Any = None) -> None:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
+        self.session = session  # an ONNX Runtime session of `net` (load_crop, when the .onnx is beside the .pt)
         self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
 
     def _raw(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
@@ -134,26 +135,38 @@ class CropModel:
     def _box(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
         return self.norm.x(self._raw(xyxy, rows))
 
-    def predict(self, crops: np.ndarray, xyxy: np.ndarray, rows: Rows | ImageSize, tta: bool = True) -> np.ndarray:
-        """(N, S, S) crops and their (N, 4) boxes -> (N,) degrees."""
+    def _net(self, img: np.ndarray, box: np.ndarray) -> np.ndarray:
+        """(B, 1, S, S) float images in [0, 1] and (B, F) standardised box features -> (B,) standardised."""
+        if self.session is not None:
+            out = self.session.run(None, {"img": img, "box": box.astype(np.float32)})[0]
+            return np.asarray(out, np.float64)
         import torch
 
         self.net.eval()
-        outs = []
-        variants = [(crops, xyxy, 1.0)]
-        if tta:  # average with the mirrored view
-            variants.append((crops[:, :, ::-1].copy(), mirror(xyxy, rows.width), -1.0))
         with torch.no_grad():
-            for c, b, sign in variants:
-                img = torch.from_numpy(c[:, None].astype(np.float32) / 255.0)
-                pred = torch.cat(
-                    [
-                        self.net(img[k : k + 512], torch.from_numpy(self._box(b, rows)[k : k + 512]))
-                        for k in range(0, len(c), 512)
-                    ]
-                ).numpy()
-                outs.append(sign * (self.norm.y_inverse(pred) + offset(self.features, self._raw(b, rows))))
-        return np.mean(outs, axis=0)
+            parts = [
+                self.net(torch.from_numpy(img[k : k + 512]), torch.from_numpy(box[k : k + 512]))
+                for k in range(0, len(img), 512)
+            ]
+        return torch.cat(parts).numpy().astype(np.float64)
+
+    def predict(self, crops: np.ndarray, xyxy: np.ndarray, rows: Rows | ImageSize, tta: bool = True) -> np.ndarray:
+        """(N, S, S) crops and their (N, 4) boxes -> (N,) degrees. With `tta`, the mirrored view goes through the
+        network in the same batch (one call per frame: per-call overhead, not arithmetic, dominates 3 crops)."""
+        n = len(crops)
+        if n == 0:
+            return np.zeros(0)
+        views = [(crops, xyxy)]
+        if tta:  # average with the mirrored view
+            views.append((crops[:, :, ::-1], mirror(xyxy, rows.width)))
+        raw = [self._raw(b, rows) for _, b in views]
+        img = np.concatenate([c for c, _ in views])[:, None].astype(np.float32) / np.float32(255.0)
+        pred = self._net(np.ascontiguousarray(img), np.concatenate([self.norm.x(r) for r in raw]))
+        outs = [
+            sign * (self.norm.y_inverse(pred[k * n : (k + 1) * n]) + offset(self.features, r))
+            for k, (sign, r) in enumerate(zip((1.0, -1.0), raw, strict=False))
+        ]
+        return np.asarray(np.mean(outs, axis=0), float)
 
 
 def train_crop(
@@ -273,15 +286,40 @@ if __name__ == "__main__":
 
 
 def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str, Any]) -> Path:
+    """The checkpoint, and beside it its ONNX export (what load_crop runs when onnxruntime is there)."""
     import torch
 
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
             "width": width, "size": SIZE, "pad": PAD, "metrics": metrics}  # fmt: skip
     torch.save(ckpt, str(path))
+    export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]))
     return Path(path)
 
 
-def load_crop(path: str | Path, camera: Camera | None) -> CropModel:
+def export_onnx(net: Any, path: Path, n_box: int) -> Path:
+    import warnings
+
+    import torch
+
+    net.eval()
+    example = (torch.zeros(2, 1, SIZE, SIZE), torch.zeros(2, n_box))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            net,
+            example,
+            str(path),
+            input_names=["img", "box"],
+            output_names=["heading"],
+            dynamic_axes={"img": {0: "n"}, "box": {0: "n"}, "heading": {0: "n"}},
+            dynamo=False,
+        )
+    return path
+
+
+def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") -> CropModel:
+    """`backend` auto: ONNX Runtime when `<name>.onnx` lies beside the checkpoint (0.8 against 2.6 ms per 3-crop
+    frame with its mirror, measured idle), else torch."""
     import torch
 
     # One thread: on shared cores, more threads made a 3-crop frame 3x slower (24.7 vs 8.1 ms median, measured).
@@ -289,4 +327,12 @@ def load_crop(path: str | Path, camera: Camera | None) -> CropModel:
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
     net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]))
     net.load_state_dict(ckpt["state"])
-    return CropModel(net, Normaliser.from_dict(ckpt["normaliser"]), ckpt["features"], camera)
+    onnx = Path(path).with_suffix(".onnx")
+    session = None
+    if backend == "onnx" or (backend == "auto" and onnx.exists()):
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+        session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
+    return CropModel(net, Normaliser.from_dict(ckpt["normaliser"]), ckpt["features"], camera, session)

@@ -12,7 +12,7 @@ from collections import OrderedDict
 import numpy as np
 
 from schemas.messages import Frame, HeadingEstimate
-from services.heading.core import HeadingCore, Output
+from services.heading.core import HeadingCore, Output, crop_path
 from services.heading.settings import HeadingSettings
 from services.runtime import Node, load_settings
 
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     with Node("heading", settings) as node:
         inbox = node.subscribe("detections", max_age_s=settings.stale_age_s)
         # A crop model needs each detection's own frame: keep the last few C1 frames by sequence number.
-        frames = node.subscribe("frame_c1", newest_only=False) if settings.crop_weights else None
+        frames = node.subscribe("frame_c1", newest_only=False) if crop_path(settings) is not None else None
         recent: OrderedDict[int, np.ndarray] = OrderedDict()
         pub = node.publisher("heading")
         node.metrics.update(
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
                 state["frames"] += 1
             node.metrics["ann_ms"] = core.ann_ms_ema
             node.metrics["tracks"] = float(len(core.tracker.tracks))
-            if settings.crop_weights:
+            if frames is not None:
                 node.metrics["crop_used"], node.metrics["crop_fallback"] = core.crop_used, core.crop_fallback
             node.detail = f"{state['frames']} frames, {len(core.tracker.tracks)} tracks"
             if now >= state["next_idle"]:

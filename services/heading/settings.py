@@ -13,8 +13,10 @@ Prob = Annotated[float, Meta(ge=0.0, le=1.0)]
 
 class HeadingSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     weights: str | None = None  # a heading checkpoint (JSON); default: services/heading/weights/heading.json
-    # A crop model (.pt, crop.py): when set, headings come from it whenever the detections' frame is at hand
-    # (subscribes to C1 frames); the box model above is the fallback.
+    # The crop model (.pt, crop.py): headings come from it whenever the detections' frame is at hand (the service
+    # then subscribes to C1 frames); the box model above is the fallback. On by default: in 60 paired closed-loop
+    # trials it lifted success from 0.683 to 0.783. `crop_weights` None: the shipped heading_crop.pt.
+    crop: bool = True
     crop_weights: str | None = None
     frame_buffer: Annotated[int, Meta(ge=1, le=256)] = 8  # recent frames kept to meet their detections
     stale_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 0.5  # no detections for this long → invalid output
