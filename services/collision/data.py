@@ -50,7 +50,22 @@ def read_rows(root: Path) -> list[dict[str, str]]:
 
 
 def load_collision(root: str | Path, cfg: DroNetConfig, split: str = "all") -> CollisionSet:
-    root = Path(root)
+    """One dataset, or several joined: `root` may be "DIR1,DIR2" (each split taken from each)."""
+    roots = [Path(r) for r in str(root).split(",") if r]
+    if not roots:
+        raise ValueError("no dataset folder given")
+    parts = [_load_one(r, cfg, split) for r in roots]
+    if len(parts) == 1:
+        return parts[0]
+    return CollisionSet(
+        images=np.concatenate([p.images for p in parts]),
+        steering=np.concatenate([p.steering for p in parts]),
+        collision=np.concatenate([p.collision for p in parts]),
+        names=[f"{r}/{n}" for r, p in zip(roots, parts, strict=True) for n in p.names],
+    )
+
+
+def _load_one(root: Path, cfg: DroNetConfig, split: str) -> CollisionSet:
     rows = [r for r in read_rows(root) if split == "all" or r["split"] == split]
     crops = np.zeros((len(rows), cfg.crop, cfg.crop), dtype=np.uint8)
     for i, r in enumerate(rows):

@@ -206,7 +206,11 @@ def export_onnx(checkpoint: Path, path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uavugv train collision", description=__doc__.split("\n")[0])
-    p.add_argument("--data", required=True, help="dataset dir from `uavugv dataset generate --task collision`")
+    p.add_argument(
+        "--data",
+        required=True,
+        help="dataset dir from `uavugv dataset generate --task collision` (DIR1,DIR2 joins several)",
+    )
     p.add_argument("--out", required=True, help="run dir: checkpoint.pt, model.onnx, history.json, metrics.json")
     d = TrainConfig()
     for f, v in asdict(d).items():
