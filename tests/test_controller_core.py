@@ -185,52 +185,26 @@ def test_land_final_descent_then_landed() -> None:
     sim.step(landing=pad(0, visible=True))
     assert sim.ctl.state == "land"
     sim.step(landing=pad(0, visible=True, size=0.7, oy=-0.1))  # centred and big: the final descent starts
-    assert sim.step(landing=pad(0, visible=True, size=0.8, oy=-0.1), p=0.99).state == "land"  # committed
+    blocked = sim.step(landing=pad(0, visible=True, size=0.8, oy=-0.1), p=0.99)
+    assert blocked.state == "land" and blocked.vz_mps > 0.0  # no abort: it climbs clear (land_climb_prob)
+    sim.step(landing=pad(0, visible=True, size=0.8, oy=-0.1))  # clear again: the final descent starts over
     cmd = sim.run(10)  # the pad no longer seen (too close): no abort
-    # Blind, it holds the pad's estimated velocity: the pad kept its place in the image while we flew forward,
-    # so it moves forward too, at most as fast as we commanded (0.1 m/s).
-    assert cmd.state == "land" and cmd.vz_mps == pytest.approx(-0.4) and 0.0 < cmd.vx_mps <= 0.1
+    assert cmd.state == "land" and cmd.vz_mps == pytest.approx(-0.4) and cmd.vx_mps == pytest.approx(0.1)
     cmd = sim.run(6)
     assert cmd.state == "landed" and (cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps) == (0, 0, 0, 0)
     assert sim.run(5, send=()).state == "landed"  # terminal, even with no inputs
 
 
-def test_land_follows_a_moving_pad_and_holds_its_velocity_blind() -> None:
-    """A UGV driving left at 0.2 m/s under a UAV that answers with the sim's lag: the controller learns the pad's
-    velocity from its offsets and its own odometry, and holds that (not its last correction) when C2 goes
-    blind close to the pad."""
-    sim = Sim(pad_confirm_frames=1, touchdown_pad_size=0.9, touchdown_s=5.0, response_tau_s=0.25, pad_size_m=0.5)
-    uav, ugv, v = [0.0, 0.0], [0.1, -0.1], [0.0, 0.0]  # lab frame = body frame (no yaw while landing)
-    size = 0.5  # the pad's share of the view: half the view is pad_size_m / (2 size) = 0.5 m wide
-    cmd = None
-    for k in range(150):
-        ugv[1] += 0.2 * DT
-        rel = [(ugv[i] - uav[i]) / 0.5 for i in range(2)]  # offset in half-views; image up = body +x
-        shown = pad(k, visible=True, ox=-rel[1], oy=-rel[0], size=size)
-        cmd = sim.step(landing=shown)
-        for i, u in enumerate((cmd.vx_mps, cmd.vy_mps)):
-            v[i] += (1.0 - math.exp(-DT / 0.25)) * (u - v[i])
-            uav[i] += v[i] * DT
-    assert cmd is not None and cmd.state == "land"
-    assert abs(ugv[1] - uav[1]) < 0.05  # following
-    sim.step(landing=pad(200, visible=True, size=0.95))  # fills the view, centred: the final descent starts
-    blind = sim.run(5)
-    assert "final descent" in blind.reason
-    assert blind.vy_mps == pytest.approx(0.2, abs=0.03) and abs(blind.vx_mps) < 0.03
-
-
-def test_land_pad_lost_while_filling_the_view_finishes_blind() -> None:
-    # Big but not centred enough for the final descent (touchdown_tolerance 0.1), then gone: too close to see.
-    sim = Sim(pad_confirm_frames=1, touchdown_pad_size=0.7, pad_lost_s=0.3, touchdown_s=0.5)
+def test_land_climbs_clear_of_an_obstacle_then_descends_again() -> None:
+    sim = Sim(pad_confirm_frames=1, land_climb_prob=0.7, abort_climb_mps=0.3, avoid_vy_mps=0.3, centre_kp=1.0)
     sim.step(landing=pad(0, visible=True))
-    assert "final" not in sim.step(landing=pad(0, visible=True, size=0.8, ox=0.2)).reason
-    cmd = sim.step()
-    assert cmd.state == "land" and "final descent" in cmd.reason and cmd.vz_mps < 0.0
-    assert sim.run(20).state == "landed"
-    far = Sim(pad_confirm_frames=1, touchdown_pad_size=0.7, pad_lost_s=0.3)
-    far.step(landing=pad(0, visible=True))
-    far.step(landing=pad(0, visible=True, size=0.8, ox=0.6))  # big but off to the side: it may be gone
-    assert far.run(15).state == "abort"
+    assert sim.ctl.state == "land"
+    # The pad ahead-left would pull the UAV forward; blocked, it climbs, goes nowhere forward, sidesteps right.
+    cmd = sim.step(landing=pad(0, visible=True, ox=-0.1, oy=-0.2), p=0.9, steer=-0.8)
+    assert cmd.state == "land" and cmd.vz_mps == pytest.approx(0.3) and cmd.vx_mps <= 0.0
+    assert cmd.vy_mps == pytest.approx(-0.3) and "climbing clear" in cmd.reason
+    cmd = sim.step(landing=pad(0, visible=True, ox=0.0, oy=0.0), p=0.1)  # clear and centred: descend again
+    assert cmd.state == "land" and cmd.vz_mps < 0.0
 
 
 def test_land_pad_lost_aborts() -> None:

@@ -71,7 +71,14 @@ class Controller:
         self._yaw_i = 0.0
         self._avoid_side = 1.0
         self._bearing_rate = 0.0
-        self._prev_err: tuple[int, float, float] | None = None  # track id, error (rad), when
+        self._prev_err: tuple[int, float, float, float] | None = None  # track id, error (rad), when, own yaw
+        # Our own motion, dead-reckoned from the commands through the airframe's first-order response (no IMU
+        # here): body velocity and yaw rate, the yaw angle and the distance flown (body frame, for the landing,
+        # which does not yaw). A target's bearing in the lab frame is our yaw plus its measured error; the
+        # pad's track is our odometry plus its measured offset.
+        self._cmd_out = (0.0, 0.0, 0.0)  # vx, vy, yaw rate last commanded (after the limits)
+        self._resp = [0.0, 0.0, 0.0]
+        self._yaw_angle = 0.0
         self._hold = (0.0, 0.0)
         self._touchdown_s: float | None = None
 
@@ -139,6 +146,7 @@ class Controller:
         """Advance to `now` (seconds, monotonic) with whatever messages arrived since the last call."""
         dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
         self._last_now = now
+        self._advance_response(dt)
         self._ingest(now, "heading", heading)
         self._ingest(now, "collision", collision)
         self._ingest(now, "landing", landing)
@@ -207,7 +215,7 @@ class Controller:
         if self.state == "avoid":
             return self._avoid(dt, target, p, steer)
         if self.state == "land":
-            return self._land(now, dt, pad if isinstance(pad, LandingStatus) else None)
+            return self._land(now, dt, pad if isinstance(pad, LandingStatus) else None, p, steer)
         return self._fly(dt, 0.0, 0.0, self.s.abort_climb_mps, 0.0, "climbing clear", c1)  # abort
 
     def _avoid(self, dt: float, target: HeadingTarget | None, p: float, steer: float) -> Command:
@@ -220,13 +228,29 @@ class Controller:
         yaw = self._yaw_towards(dt, target) if target is not None else self.s.avoid_yaw_gain * steer
         return self._fly(dt, 0.0, vy, 0.0, yaw, why, self._seq("collision"))
 
+    def _advance_response(self, dt: float) -> None:
+        """Run the last command through a first-order lag of `response_tau_s` over `dt` (exactly): the new
+        rates, and what they integrate to."""
+        if dt <= 0.0:
+            return
+        tau = self.s.response_tau_s
+        decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
+        moved = []
+        for i, u in enumerate(self._cmd_out):
+            x0 = self._resp[i]
+            moved.append(u * dt + (x0 - u) * tau * (1.0 - decay))
+            self._resp[i] = u + (x0 - u) * decay
+        self._yaw_angle += moved[2]
+
     def _yaw_towards(self, dt: float, target: HeadingTarget) -> float:
         err = math.radians(target.heading_deg)
         # PI on the heading; the integral is clamped so it alone never asks for more than the yaw-rate limit.
         cap = self.s.max_yaw_rate_radps / self.s.yaw_ki if self.s.yaw_ki > 0 else 0.0
         self._yaw_i = _clamp(self._yaw_i + err * dt, cap)
         # The target's bearing rate in the lab frame: the error's rate plus our own yaw rate. Fed forward, it turns
-        # the UAV with a crossing target instead of waiting for the error to build up.
+        # the UAV with a crossing target instead of waiting for the error to build up. Our yaw rate is the modelled
+        # response, not the command: while a turn spins up, the command runs ahead of the airframe, and taking it
+        # for our rate read as target motion and overshot the alignment.
         # Measured between heading messages (their receipt times), not between updates: an update that reuses
         # the last heading adds no rate information, whatever else arrived.
         last = self._good.get("heading")
@@ -234,13 +258,13 @@ class Controller:
         prev = self._prev_err
         gap = now - prev[2] if prev is not None else 0.0
         if prev is not None and prev[0] == target.track_id and 0.0 < gap <= 0.5:
-            meas = (err - prev[1]) / gap + self._yaw
+            meas = (err - prev[1] + self._yaw_angle - prev[3]) / gap
             b = self._alpha(self.s.bearing_rate_alpha, gap)
             self._bearing_rate = (1.0 - b) * self._bearing_rate + b * meas
         elif prev is None or gap > 0.0:
             self._bearing_rate = 0.0
         if prev is None or gap > 0.0:  # a second update at the same instant adds no rate information
-            self._prev_err = (target.track_id, err, now)
+            self._prev_err = (target.track_id, err, now, self._yaw_angle)
         return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * self._bearing_rate
 
     def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:
@@ -258,13 +282,24 @@ class Controller:
             cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps, cmd.state, cmd.reason, seq, err_deg, target.track_id
         )
 
-    def _land(self, now: float, dt: float, pad: LandingStatus | None) -> Command:
+    def _land(self, now: float, dt: float, pad: LandingStatus | None, p: float, steer: float) -> Command:
         seq = self._seq("landing")
         seen = pad is not None and pad.pad_visible
         final = self._touchdown_s is not None
         if final and now - self._touchdown_s >= self.s.touchdown_s:  # type: ignore[operator]
             self._enter(now, "landed")
             return self._out(0, 0, 0, 0, "touched down", seq)
+        if p >= self.s.land_climb_prob:
+            # Something in the way: the UGV carries its pad past an obstacle the UAV, wider and higher, would clip
+            # (every collision in 200 truth-input trials, seed 30000). Climb while following; descend afresh after.
+            # Nothing forward, and sideways only towards the free side (DroNet's steering), as in avoid.
+            self._touchdown_s = None
+            vx, vy = self._centre(dt, pad) if seen and pad is not None else self._hold
+            if abs(steer) > 0.05:
+                self._avoid_side = _sign(steer)
+            vy = self._avoid_side * max(abs(vy), self.s.avoid_vy_mps)
+            why = f"climbing clear: p_coll {p:.2f}, steering {steer:+.2f}"
+            return self._out(min(vx, 0.0), vy, self.s.abort_climb_mps, 0.0, why, seq)
         if not seen or pad is None:
             # Pad briefly out of view (or, in the final descent, too close to see): keep the last velocity, which
             # follows the UGV; never descend blind except in the final descent.
@@ -309,6 +344,7 @@ class Controller:
 
     def _out(self, vx: float, vy: float, vz: float, yaw: float, why: str, seq: int) -> Command:
         s = self.s
+        self._cmd_out = (_clamp(vx, s.max_vx_mps), _clamp(vy, s.max_vy_mps), _clamp(yaw, s.max_yaw_rate_radps))
         return Command(
             _clamp(vx, s.max_vx_mps),
             _clamp(vy, s.max_vy_mps),
@@ -324,6 +360,7 @@ class Controller:
             self._resume = self.state
             self._enter(now, "hover")
         seq = max(self._seq("heading"), self._seq("collision"))
+        self._cmd_out = (0.0, 0.0, 0.0)
         return Command(0.0, 0.0, 0.0, 0.0, "hover", why[:512], seq)
 
     def _enter(self, now: float, state: State) -> None:

@@ -26,6 +26,10 @@ InputName = Literal["heading", "collision", "landing"]
 
 
 class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
+    # The airframe's response to velocity and yaw-rate commands (first-order time constant): the controller
+    # dead-reckons its own motion through it (bearing rate, pad velocity); 0: the command is taken as done.
+    # The sim's UAV: 0.25 s.
+    response_tau_s: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.25
     # Loop and failsafe.
     rate_hz: Annotated[float, Meta(ge=1.0, le=200.0)] = 30.0  # command heartbeat, also the α reference period
     publish_on_input: bool = True  # also publish at once on each new heading (frame-to-command latency)
@@ -81,6 +85,7 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # p_coll above this while landing (before the final descent) → abort. Off (1.0) by default: descending, the
     # UAV barely moves forward, and in closed-loop trials the rule aborted 12 of 200 landings for obstacles ahead.
     land_abort_prob: Prob = 1.0
+    land_climb_prob: Prob = 0.7  # p_coll at or above this while landing → climb (abort_climb_mps) while following
     centre_kp: Gain = 1.5  # m/s per unit of normalised offset
     centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
     centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)
