@@ -18,6 +18,7 @@ CROP = SHIPPED.parent / "heading_crop.pt"
 OTHERS = {"detector": "truth", "collision": "truth", "landing": "truth"}
 
 
+@pytest.mark.timeout(300)  # two rendered trials with the crop model: ~30 s idle, far more on a loaded machine
 @pytest.mark.skipif(not SHIPPED.exists(), reason="no shipped heading model")
 def test_heading_model_flies_the_loop(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     inputs = "heading=model," + ",".join(f"{k}={v}" for k, v in OTHERS.items())

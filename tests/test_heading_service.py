@@ -64,6 +64,7 @@ def test_service_over_zenoh(router: str, tmp_path: Path) -> None:
         router,
         "--weights",
         str(weights),
+        "--no-crop",  # the box model's path; the crop model's has its own test below
         "--stale-age-s",
         "0.3",
         stdout=subprocess.PIPE,
@@ -123,6 +124,12 @@ def test_core_uses_the_crop_model_when_the_frame_is_at_hand(tmp_path: Path) -> N
         out = core.update(detections(k, [b]), now_s=k * 0.033, image=image if k != 1 else None)
     assert core.crop_used == 2 and core.crop_fallback == 1
     assert len(out.targets) == 1 and np.isfinite(out.targets[0].heading_deg)
+    # save_crop wrote the ONNX export beside the checkpoint; ONNX Runtime and torch give the same headings.
+    onnx, torch_ = crop.load_crop(ckpt, cam), crop.load_crop(ckpt, cam, backend="torch")
+    assert onnx.session is not None and torch_.session is None
+    some = rows.take(np.arange(len(rows)) < 8)
+    pair = [m.predict(crops[:8], rows.xyxy[:8], some) for m in (onnx, torch_)]
+    np.testing.assert_allclose(pair[0], pair[1], atol=1e-4)
 
 
 def test_service_uses_frames_for_the_crop_model_over_zenoh(router: str, tmp_path: Path) -> None:
