@@ -289,7 +289,7 @@ class Controller:
         if final and now - self._touchdown_s >= self.s.touchdown_s:  # type: ignore[operator]
             self._enter(now, "landed")
             return self._out(0, 0, 0, 0, "touched down", seq)
-        if p >= self.s.land_climb_prob:
+        if p > self.s.land_climb_prob:
             # Something in the way: the UGV carries its pad past an obstacle the UAV, wider and higher, would clip
             # (every collision in 200 truth-input trials, seed 30000). Climb while following; descend afresh after.
             # Nothing forward, and sideways only towards the free side (DroNet's steering), as in avoid.

@@ -85,7 +85,7 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # p_coll above this while landing (before the final descent) → abort. Off (1.0) by default: descending, the
     # UAV barely moves forward, and in closed-loop trials the rule aborted 12 of 200 landings for obstacles ahead.
     land_abort_prob: Prob = 1.0
-    land_climb_prob: Prob = 0.7  # p_coll at or above this while landing → climb (abort_climb_mps) while following
+    land_climb_prob: Prob = 0.7  # p_coll above this while landing → climb clear (abort_climb_mps); 1.0: off
     centre_kp: Gain = 1.5  # m/s per unit of normalised offset
     centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
     centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)
