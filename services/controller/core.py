@@ -73,9 +73,8 @@ class Controller:
         self._bearing_rate = 0.0
         self._prev_err: tuple[int, float, float, float] | None = None  # track id, error (rad), when, own yaw
         # Our own motion, dead-reckoned from the commands through the airframe's first-order response (no IMU
-        # here): body velocity and yaw rate, the yaw angle and the distance flown (body frame, for the landing,
-        # which does not yaw). A target's bearing in the lab frame is our yaw plus its measured error; the
-        # pad's track is our odometry plus its measured offset.
+        # here): body velocity and yaw rate, and the yaw angle they integrate to. A target's bearing in the lab
+        # frame is our yaw plus its measured error.
         self._cmd_out = (0.0, 0.0, 0.0)  # vx, vy, yaw rate last commanded (after the limits)
         self._resp = [0.0, 0.0, 0.0]
         self._yaw_angle = 0.0
@@ -291,8 +290,8 @@ class Controller:
             return self._out(0, 0, 0, 0, "touched down", seq)
         if p > self.s.land_climb_prob:
             # Something in the way: the UGV carries its pad past an obstacle the UAV, wider and higher, would clip
-            # (every collision in 200 truth-input trials, seed 30000). Climb while following; descend afresh after.
-            # Nothing forward, and sideways only towards the free side (DroNet's steering), as in avoid.
+            # (every collision in 200 truth-input trials, seed 30000). Climb, nothing forward, sideways only towards
+            # the free side (DroNet's steering) as in avoid; the descent starts afresh once clear.
             self._touchdown_s = None
             vx, vy = self._centre(dt, pad) if seen and pad is not None else self._hold
             if abs(steer) > 0.05:
