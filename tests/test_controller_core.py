@@ -175,6 +175,7 @@ def test_land_aborts_on_an_obstacle_before_the_final_descent() -> None:
 def test_land_final_descent_then_landed() -> None:
     sim = Sim(
         pad_confirm_frames=1,
+        land_climb_prob=0.7,
         touchdown_pad_size=0.6,
         touchdown_s=0.5,
         centre_kp=1.0,

@@ -85,7 +85,10 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # p_coll above this while landing (before the final descent) → abort. Off (1.0) by default: descending, the
     # UAV barely moves forward, and in closed-loop trials the rule aborted 12 of 200 landings for obstacles ahead.
     land_abort_prob: Prob = 1.0
-    land_climb_prob: Prob = 0.7  # p_coll above this while landing → climb clear (abort_climb_mps); 1.0: off
+    # p_coll above this while landing → climb clear (abort_climb_mps). Off (1.0) by default: with simulator truth it
+    # removed collisions (seed 30000: 4 → 0), but with DroNet in the loop it cost landings (seeds 110044–110073:
+    # success 0.60 with it, 0.73 without; aborts 4 against 1, collisions 2 against 1).
+    land_climb_prob: Prob = 1.0
     centre_kp: Gain = 1.5  # m/s per unit of normalised offset
     centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
     centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)
