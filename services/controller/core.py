@@ -72,11 +72,10 @@ class Controller:
         self._avoid_side = 1.0
         self._bearing_rate = 0.0
         self._prev_err: tuple[int, float, float, float] | None = None  # track id, error (rad), when, own yaw
-        # Our own motion, dead-reckoned from the commands through the airframe's first-order response (no IMU
-        # here): body velocity and yaw rate, and the yaw angle they integrate to. A target's bearing in the lab
-        # frame is our yaw plus its measured error.
-        self._cmd_out = (0.0, 0.0, 0.0)  # vx, vy, yaw rate last commanded (after the limits)
-        self._resp = [0.0, 0.0, 0.0]
+        # Our own yaw, dead-reckoned from the yaw-rate commands through the airframe's first-order response (no
+        # IMU here). A target's bearing in the lab frame is this plus its measured error.
+        self._yaw_cmd_out = 0.0  # the yaw rate last commanded (after the limits)
+        self._yaw_rate_est = 0.0
         self._yaw_angle = 0.0
         self._hold = (0.0, 0.0)
         self._touchdown_s: float | None = None
@@ -228,18 +227,14 @@ class Controller:
         return self._fly(dt, 0.0, vy, 0.0, yaw, why, self._seq("collision"))
 
     def _advance_response(self, dt: float) -> None:
-        """Run the last command through a first-order lag of `response_tau_s` over `dt` (exactly): the new
-        rates, and what they integrate to."""
+        """Run the last yaw-rate command through a first-order lag of `response_tau_s` over `dt` (exactly): the
+        new rate, and the yaw it integrates to."""
         if dt <= 0.0:
             return
-        tau = self.s.response_tau_s
+        u, w0, tau = self._yaw_cmd_out, self._yaw_rate_est, self.s.response_tau_s
         decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
-        moved = []
-        for i, u in enumerate(self._cmd_out):
-            x0 = self._resp[i]
-            moved.append(u * dt + (x0 - u) * tau * (1.0 - decay))
-            self._resp[i] = u + (x0 - u) * decay
-        self._yaw_angle += moved[2]
+        self._yaw_angle += u * dt + (w0 - u) * tau * (1.0 - decay)
+        self._yaw_rate_est = u + (w0 - u) * decay
 
     def _yaw_towards(self, dt: float, target: HeadingTarget) -> float:
         err = math.radians(target.heading_deg)
@@ -343,12 +338,12 @@ class Controller:
 
     def _out(self, vx: float, vy: float, vz: float, yaw: float, why: str, seq: int) -> Command:
         s = self.s
-        self._cmd_out = (_clamp(vx, s.max_vx_mps), _clamp(vy, s.max_vy_mps), _clamp(yaw, s.max_yaw_rate_radps))
+        self._yaw_cmd_out = _clamp(yaw, s.max_yaw_rate_radps)
         return Command(
             _clamp(vx, s.max_vx_mps),
             _clamp(vy, s.max_vy_mps),
             _clamp(vz, s.max_vz_mps),
-            _clamp(yaw, s.max_yaw_rate_radps),
+            self._yaw_cmd_out,
             self.state,
             why[:512],
             seq,
@@ -359,7 +354,7 @@ class Controller:
             self._resume = self.state
             self._enter(now, "hover")
         seq = max(self._seq("heading"), self._seq("collision"))
-        self._cmd_out = (0.0, 0.0, 0.0)
+        self._yaw_cmd_out = 0.0
         return Command(0.0, 0.0, 0.0, 0.0, "hover", why[:512], seq)
 
     def _enter(self, now: float, state: State) -> None:

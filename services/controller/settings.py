@@ -26,9 +26,8 @@ InputName = Literal["heading", "collision", "landing"]
 
 
 class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
-    # The airframe's response to velocity and yaw-rate commands (first-order time constant): the controller
-    # dead-reckons its own motion through it (bearing rate, pad velocity); 0: the command is taken as done.
-    # The sim's UAV: 0.25 s.
+    # The airframe's response to yaw-rate commands (first-order time constant): the controller dead-reckons its
+    # own yaw through it for the bearing-rate feed-forward; 0: the command is taken as done. The sim's UAV: 0.25 s.
     response_tau_s: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.25
     # Loop and failsafe.
     rate_hz: Annotated[float, Meta(ge=1.0, le=200.0)] = 30.0  # command heartbeat, also the α reference period
