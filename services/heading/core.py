@@ -61,9 +61,11 @@ class HeadingCore:
     crop_used: int = 0  # frames whose headings came from the crop model
     crop_fallback: int = 0  # frames with a crop model but no matching image: the box model instead
     _crop: Any = None
+    _crop_path: Path | None = None
 
     def __post_init__(self) -> None:
         s = self.settings
+        self._crop_path = crop_path(s)  # once: the shipped file's existence is not a per-frame question
         self.tracker = Tracker(
             TrackerConfig(
                 high=s.track_high,
@@ -103,10 +105,10 @@ class HeadingCore:
         self.filters = {k: f for k, f in self.filters.items() if k in live}
         if not tracks:
             return Output([], det.header.valid, det.frame_seq, det.header.stamp_ns)
-        self._crop_model(det.width, det.height)  # loads on first use, outside the timed model call
+        crop_model = self._crop_model(det.width, det.height)  # loads on first use, outside the timed model call
         t0 = time.perf_counter()
         xyxy = np.array([t.box for t in tracks])
-        mean, std = self._predict(xyxy, det, image)
+        mean, std = self._predict(xyxy, det, image, crop_model)
         ann_ms = (time.perf_counter() - t0) * 1000
         self.ann_ms_ema = ann_ms if self.frames == 1 else 0.9 * self.ann_ms_ema + 0.1 * ann_ms
         t_s = det.header.stamp_ns / 1e9
@@ -131,15 +133,15 @@ class HeadingCore:
     def _crop_model(self, width: int, height: int) -> Any:
         """The crop model (crop.py; ONNX Runtime, torch to load it), loaded on first use; imported by name so the
         box-only path never needs torch."""
-        path = crop_path(self.settings)
-        if self._crop is None and path is not None:
+        if self._crop is None and self._crop_path is not None:
             s = self.settings
             camera = Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
-            self._crop = importlib.import_module("services.heading.crop").load_crop(path, camera)
+            self._crop = importlib.import_module("services.heading.crop").load_crop(self._crop_path, camera)
         return self._crop
 
-    def _predict(self, xyxy: np.ndarray, det: Detections, image: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        crop_model = self._crop_model(det.width, det.height)
+    def _predict(
+        self, xyxy: np.ndarray, det: Detections, image: np.ndarray | None, crop_model: Any
+    ) -> tuple[np.ndarray, np.ndarray]:
         if crop_model is not None and image is not None and image.shape[:2] == (det.height, det.width):
             mod = importlib.import_module("services.heading.crop")
             crops = np.stack([mod.crop_box(image, b) for b in xyxy])
