@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from services.collision.model import DroNetConfig, preprocess
+from services.common.datasets import dataset_roots
 
 LABEL_FILES = ("frames.csv", "labels.csv")
 SPLITS = ("train", "val", "test")
@@ -51,9 +52,7 @@ def read_rows(root: Path) -> list[dict[str, str]]:
 
 def load_collision(root: str | Path, cfg: DroNetConfig, split: str = "all") -> CollisionSet:
     """One dataset, or several joined: `root` may be "DIR1,DIR2" (each split taken from each)."""
-    roots = [Path(r) for r in str(root).split(",") if r]
-    if not roots:
-        raise ValueError("no dataset folder given")
+    roots = dataset_roots(root)
     parts = [_load_one(r, cfg, split) for r in roots]
     if len(parts) == 1:
         return parts[0]

@@ -12,6 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from services.common.datasets import dataset_roots
+
 LABEL_FILES = ("frames.csv", "labels.csv")
 
 
@@ -44,9 +46,7 @@ def read_rows(root: Path) -> list[dict[str, str]]:
 
 def load_landing(root: str | Path, split: str = "all", limit: int = 0) -> LandingSet:
     """One dataset, or several joined: `root` may be "DIR1,DIR2" (each split taken from each; `limit` per set)."""
-    roots = [Path(r) for r in str(root).split(",") if r]
-    if not roots:
-        raise ValueError("no dataset folder given")
+    roots = dataset_roots(root)
     parts = [_load_one(r, split, limit) for r in roots]
     if len(parts) == 1:
         return parts[0]
