@@ -144,3 +144,16 @@ def test_fine_tuning_starts_from_the_given_checkpoint_and_cosine_ends_at_zero(tm
     tr.train(*sets, tuned, tmp_path / "c", cfg)
     moved = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=True)["state_dict"]
     assert any(not torch.equal(start[k], moved[k]) for k in start if start[k].is_floating_point())
+
+
+def test_several_datasets_join_split_by_split(tmp_path: Path) -> None:
+    cfg = PRESETS["tiny"]
+    a, b = make_dataset(tmp_path / "a", n=40, seed=1), make_dataset(tmp_path / "b", n=32, seed=2)
+    joined = load_collision(f"{a},{b}", cfg, "train")
+    one, two = load_collision(a, cfg, "train"), load_collision(b, cfg, "train")
+    assert len(joined) == len(one) + len(two) == 54
+    assert np.array_equal(joined.images, np.concatenate([one.images, two.images]))
+    assert np.array_equal(joined.steering, np.concatenate([one.steering, two.steering]))
+    assert joined.names[0].startswith(str(a)) and joined.names[-1].startswith(str(b))
+    with pytest.raises(ValueError, match="no dataset folder"):
+        load_collision(",", cfg)
