@@ -11,7 +11,7 @@ import pytest
 from services.sim.bodies import PAD_SIZE_M
 from services.sim.config import Scene, Trajectory, WorldConfig
 from services.sim.geometry import focal_px
-from services.sim.tasks.landing import KINDS, PAD_Z, LandingTask
+from services.sim.tasks.landing import CLOSE_HEIGHT_M, KINDS, PAD_Z, LandingTask
 from services.sim.world import World
 
 
@@ -82,3 +82,15 @@ def test_heights_cover_the_last_half_metre() -> None:
     assert h.min() >= lo and h.max() <= hi
     # log-uniform: the share below 0.9 m is log(0.9/0.3) / log(3.0/0.3) = 0.477
     assert abs((h < 0.9).mean() - math.log(0.9 / lo) / math.log(hi / lo)) < 0.03
+
+
+def test_close_frames_fill_the_view_and_stay_visible(world: World) -> None:
+    # The last metre of a descent: the pad spans over half of C2's width, often running past its edges, and is
+    # still labelled visible (at least `visible_min` of it in view) with its centre near the image centre.
+    task = LandingTask(kinds=("close",))
+    rows = [task.sample(world, np.random.default_rng([7, i]), i)[1] for i in range(4)]
+    lo, hi = CLOSE_HEIGHT_M
+    for r in rows:
+        assert r["kind"] == "close" and r["pad_visible"] == 1, r
+        assert r["visible_frac"] >= task.visible_min and r["size"] > 0.5, r
+        assert lo <= r["height_m"] <= hi and max(abs(r["offset_x"]), abs(r["offset_y"])) < 0.7, r

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from services.common.checkpoint import save_checkpoint
+from services.common.checkpoint import load_checkpoint, save_checkpoint
 from services.common.metrics import binary_metrics
 from services.landing.data import LandingSet, load_landing
 from services.landing.model import PRESETS, PadNet, PadNetConfig, n_params, preprocess
@@ -42,6 +42,7 @@ class TrainConfig:
     box_weight: float = 5.0
     brightness: float = 0.3
     threads: int = 1
+    init: str = ""  # start from this checkpoint's weights (fine-tuning) instead of a fresh initialisation
 
 
 def stack(ds: LandingSet, cfg: PadNetConfig) -> torch.Tensor:
@@ -114,6 +115,8 @@ def train(
     g = seed_all(tc.seed)
     cfg = cfg or PRESETS[tc.preset]
     model = PadNet(cfg)
+    if tc.init:
+        model.load_state_dict(load_checkpoint(tc.init, KIND)["state_dict"])
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(
         opt, max_lr=tc.lr, total_steps=max(1, tc.epochs) * max(1, -(-len(train_set) // tc.batch))

@@ -2,7 +2,8 @@
 
 Each frame is drawn to be one of: the pad of a UGV fully in view (at varied offsets, heights and yaw), partly in
 view but mostly visible, a pad together with a decoy plate on the floor, and the negatives: a thin slice of a pad
-at the image edge, empty floor, decoy patterns (same colours, other layouts), a decoy with a slice of a pad.
+at the image edge, empty floor, decoy patterns (same colours, other layouts), a decoy with a slice of a pad; and,
+when asked for, `close`: the pad near the centre from 0.27–0.65 m, filling or overflowing the view.
 Labels come from projecting the pad's corners with the world's own camera model: `visible_frac` is the share of the
 pad's area inside the image; `pad_visible` is frac >= `visible_min`; frames with a frac between `slice_max` and
 `visible_min` are re-drawn (a dead band rather than a knife edge). Offsets are the pad centre from the image centre
@@ -25,15 +26,21 @@ from services.sim.geometry import camera_pose, project
 
 COLUMNS = ("pad_visible", "offset_x", "offset_y", "size", "visible_frac", "kind", "height_m")
 KINDS = ("full", "full", "full", "full", "partial", "pad_decoy", "slice", "empty", "decoy", "decoy_slice")
+EXTRA_KINDS = ("close",)  # drawn only when asked for (--kinds): not in the default cycle
+# Camera heights above the pad for `close` frames: the pad's side spans 0.55–1.3 of C2's width, so it fills the
+# view and often overflows it. The last metre of a descent looks like this, and PadNet first trained on few such
+# frames: in closed-loop trials it lost the pad at 0.8 of the view while the label still said visible.
+CLOSE_HEIGHT_M = (0.27, 0.65)
 DECOYS = ("decoy_checker", "decoy_ring", "decoy_cross")
 PAD_Z = HUSKY_TOP_M + 0.005
 
 
 def check_kinds(kinds: tuple[str, ...]) -> tuple[str, ...]:
     """A frame-kind cycle, validated: non-empty, every kind one this task draws."""
-    unknown = set(kinds) - set(KINDS)
+    unknown = set(kinds) - set(KINDS) - set(EXTRA_KINDS)
     if not kinds or unknown:
-        raise ValueError(f"landing kinds must be a non-empty list of {sorted(set(KINDS))}; got {sorted(unknown)}")
+        known = sorted(set(KINDS) | set(EXTRA_KINDS))
+        raise ValueError(f"landing kinds must be a non-empty list of {known}; got {sorted(unknown)}")
     return tuple(kinds)
 
 
@@ -123,20 +130,22 @@ class LandingTask:
             return frac >= 0.999
         if kind == "partial":
             return self.visible_min <= frac < 0.98
+        if kind == "close":
+            return frac >= self.visible_min
         if kind in ("slice", "decoy_slice"):
             return 0.0 < frac <= self.slice_max
         return frac == 0.0
 
     # --- scenes
-    def _height(self, rng: np.random.Generator) -> float:
+    def _height(self, rng: np.random.Generator, span: tuple[float, float] | None = None) -> float:
         # Log-uniform: as many frames between 0.3 and 0.9 m as between 0.9 and 2.7 m. The last half metre of a
         # descent is where the controller decides on touchdown from the pad's apparent size, so it must be covered.
-        lo, hi = self.height_m
+        lo, hi = span or self.height_m
         return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
     def _draw(self, world: Any, rng: np.random.Generator, kind: str, seed: int) -> tuple[Scene, float]:
         scene: Scene = world.sample_scene(rng, seed)
-        height = self._height(rng)
+        height = self._height(rng, CLOSE_HEIGHT_M if kind == "close" else self.height_m)
         ugv = scene.ugvs[0]
         yaw = float(rng.uniform(-math.pi, math.pi))
         # Ground footprint half-width of C2 at this height: how far off the pad the UAV may sit.
@@ -148,11 +157,12 @@ class LandingTask:
             x, y = ugv.x + far * math.cos(ang), ugv.y + far * math.sin(ang)
             z = self._height(rng) + 0.12 + PAD_Z
         else:
-            lim = {"full": 0.8, "pad_decoy": 0.6, "partial": 1.15, "slice": 1.45, "decoy_slice": 1.45}[kind] * reach
+            lim = {"full": 0.8, "pad_decoy": 0.6, "partial": 1.15, "slice": 1.45, "decoy_slice": 1.45, "close": 0.45}
+            lim_m = lim[kind] * reach
             r = (
-                lim * math.sqrt(float(rng.random()))
-                if kind in ("full", "pad_decoy")
-                else lim * float(rng.uniform(0.75, 1.0))
+                lim_m * math.sqrt(float(rng.random()))
+                if kind in ("full", "pad_decoy", "close")
+                else lim_m * float(rng.uniform(0.75, 1.0))
             )
             ang = float(rng.uniform(-math.pi, math.pi))
             x, y = ugv.x + r * math.cos(ang), ugv.y + r * math.sin(ang)
