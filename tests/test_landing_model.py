@@ -119,6 +119,18 @@ def test_seeded_training_is_deterministic(tmp_path: Path) -> None:
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
+def test_fine_tuning_starts_from_the_given_checkpoint(tmp_path: Path) -> None:
+    data = make_dataset(tmp_path / "d")
+    _train(tmp_path / "a", data, 4)
+    base = tmp_path / "a" / "checkpoint.pt"
+    tc = tr.TrainConfig(epochs=1, batch=8, seed=9, preset="tiny", lr=0.0, init=str(base))
+    tr.train(load_landing(data, "train"), load_landing(data, "val"), tc, tmp_path / "b", PRESETS["tiny"])
+    wa = torch.load(base, weights_only=True)["state_dict"]
+    wb = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["state_dict"]
+    params = [name for name, _ in PadNet(PRESETS["tiny"]).named_parameters()]  # BN statistics move even at lr 0
+    assert params and all(torch.equal(wa[k], wb[k]) for k in params)
+
+
 def test_one_batch_overfits() -> None:
     torch.manual_seed(0)
     model = PadNet(PRESETS["tiny"])
