@@ -118,12 +118,20 @@ def test_approach_realigns_on_large_error() -> None:
 
 
 def test_target_lost_coasts_then_searches() -> None:
-    sim = Sim(target_lost_s=0.5, speed_alpha=1.0)
+    # Lost in the approach (the UGV slipping under C1): straight on at the approach speed, slowed only by p_coll,
+    # not by the last heading error, for coast_s; then search. Lost while aligning: search after target_lost_s.
+    sim = Sim(target_lost_s=0.5, coast_s=1.0, speed_alpha=1.0, approach_vx_mps=0.8, heading_slowdown_deg=10.0)
     sim.run(3, targets=((1, 0.0, 0.01),))
-    cmd = sim.step()
-    assert cmd.state == "approach" and cmd.reason == "target lost" and cmd.vx_mps > 0
-    cmd = sim.run(20)
-    assert cmd.state == "search"
+    assert sim.step(targets=((1, 5.0, 0.01),)).vx_mps == pytest.approx(0.8 * 0.5)
+    cmd = sim.step(p=0.25)
+    assert cmd.state == "approach" and cmd.reason == "target lost"
+    assert cmd.vx_mps == pytest.approx(0.75 * 0.8) and cmd.yaw_rate_radps == 0.0
+    assert sim.run(int(0.9 / DT) - 1).state == "approach"  # 0.9 s lost: still coasting
+    assert sim.run(int(0.2 / DT)).state == "search"
+    sim = Sim(target_lost_s=0.5, coast_s=1.0, align_deg=1.0)
+    sim.run(3, targets=((1, 5.0, 0.01),))
+    assert sim.ctl.state == "align"
+    assert sim.run(int(0.6 / DT)).state == "search"
 
 
 def test_avoid_when_collision_likely_then_resume() -> None:

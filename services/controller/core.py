@@ -171,7 +171,8 @@ class Controller:
         p = coll.probability if isinstance(coll, CollisionRisk) else 0.0
         steer = coll.steering if isinstance(coll, CollisionRisk) else 0.0
         pad_ok = self._pad_streak >= self.s.pad_confirm_frames and isinstance(pad, LandingStatus)
-        lost = self._target_seen_s is None or now - self._target_seen_s > self.s.target_lost_s
+        patience = self.s.coast_s if self.state == "approach" else self.s.target_lost_s
+        lost = self._target_seen_s is None or now - self._target_seen_s > patience
         in_state = now - self._entered_s
 
         if self.state in ("search", "align", "approach") and pad_ok:
@@ -262,8 +263,9 @@ class Controller:
         return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * self._bearing_rate
 
     def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:
-        if target is None:  # briefly lost (e.g. the UGV slips under C1 at the end of the approach): coast
-            return self._fly(dt, self._vx if self.state == "approach" else 0.0, 0.0, 0.0, 0.0, "target lost", seq)
+        if target is None:  # lost (e.g. the UGV slips under C1 at the end of the approach): coast straight on
+            vx = (1.0 - p) * self.s.approach_vx_mps if self.state == "approach" else 0.0
+            return self._fly(dt, vx, 0.0, 0.0, 0.0, "target lost", seq)
         err_deg = target.heading_deg
         yaw = self._yaw_towards(dt, target)
         vx = 0.0

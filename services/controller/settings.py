@@ -52,6 +52,10 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     target_track_id: Annotated[int, Meta(ge=-1, le=2**31 - 1)] = -1
     switch_margin: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.25  # another UGV must look this much bigger
     target_lost_s: Seconds = 1.0  # no target for this long → search
+    # Target lost while approaching: keep flying forward at the approach speed (× (1 − p_coll)) this long before
+    # searching. Near the end of an approach the UGV slips out of the bottom of C1 before C2 sees its pad; slowing
+    # or turning there let a UGV driving away open the gap again (closed-loop timeouts with the detector in the loop).
+    coast_s: Seconds = 2.0
 
     # Search: a slow yaw scan, optionally drifting forward along a default path.
     search_yaw_rate_radps: Annotated[float, Meta(ge=-5.0, le=5.0)] = 0.5  # a turn in 12.6 s
