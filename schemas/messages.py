@@ -85,6 +85,9 @@ class HeadingTarget(Struct, frozen=True, kw_only=True, tag="heading_target"):
     uncertainty_deg: Annotated[float, Meta(ge=0.0, le=360.0)] = 0.0
     bbox_xyxy_px: tuple[Pixels, Pixels, Pixels, Pixels] = (0.0, 0.0, 0.0, 0.0)
     area: Prob = 0.0  # box area over image area: a proxy for closeness
+    # The box touches an image border: the UGV is cut off (its heading less sure) or it is not a UGV at all — a
+    # near obstacle cut by the frame edge was the detector's false positive that stalled closed-loop trials.
+    at_edge: bool = False
 
 
 class HeadingEstimate(Struct, frozen=True, kw_only=True, tag="heading"):

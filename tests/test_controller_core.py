@@ -18,9 +18,11 @@ def hdr(seq: int, valid: bool = True) -> Header:
     return Header(stamp_ns=0, seq=seq, source="test", valid=valid)
 
 
-def heading(seq: int, *targets: tuple[int, float, float], valid: bool = True) -> HeadingEstimate:
-    """targets: (track_id, heading_deg, area)."""
-    tg = [HeadingTarget(track_id=t, heading_deg=h, area=a) for t, h, a in targets]
+def heading(
+    seq: int, *targets: tuple[int, float, float] | tuple[int, float, float, bool], valid: bool = True
+) -> HeadingEstimate:
+    """targets: (track_id, heading_deg, area[, at_edge])."""
+    tg = [HeadingTarget(track_id=t[0], heading_deg=t[1], area=t[2], at_edge=bool(t[3:4] and t[3])) for t in targets]
     return HeadingEstimate(header=hdr(seq, valid), frame_seq=seq, targets=tg)
 
 
@@ -306,6 +308,19 @@ def test_target_nearest_with_hysteresis() -> None:
     assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.024))).target_id == 1  # within the margin: keep
     assert sim.step(targets=((1, 10.0, 0.02), (2, -10.0, 0.03))).target_id == 2
     assert sim.step(targets=((1, 10.0, 0.02),)).target_id == 1  # locked one gone: nearest again
+
+
+def test_a_box_at_the_frame_edge_never_takes_over_from_one_in_view() -> None:
+    sim = Sim(switch_margin=0.25)
+    # No lock yet: the box fully in view wins over a bigger one cut by the edge (maybe a near obstacle).
+    assert sim.step(targets=((1, 5.0, 0.01), (2, -22.0, 0.05, True))).target_id == 1
+    assert sim.step(targets=((1, 5.0, 0.01), (2, -22.0, 0.05, True))).target_id == 1  # and it stays
+    assert sim.step(targets=((2, -22.0, 0.05, True),)).target_id == 2  # the only one: taken
+    # Locked on a UGV now cut off at the bottom (slipping under C1): kept against a small one far off.
+    sim = Sim(switch_margin=0.25)
+    sim.step(targets=((1, 0.0, 0.05),))
+    assert sim.step(targets=((1, 0.0, 0.08, True), (3, 4.0, 0.01))).target_id == 1
+    assert sim.step(targets=((1, 0.0, 0.08, True), (3, 4.0, 0.2))).target_id == 3  # much bigger and in view
 
 
 def test_a_new_target_is_aligned_on_before_the_approach_goes_on() -> None:

@@ -55,6 +55,14 @@ def test_core_tracks_predicts_and_goes_stale(tmp_path: Path) -> None:
     assert not core.update(detections(5, [left], valid=False), now_s=5.1).valid
 
 
+def test_core_flags_boxes_at_the_frame_edge(tmp_path: Path) -> None:
+    core = HeadingCore.from_settings(HeadingSettings(weights=str(small_model(tmp_path / "h.json")), crop=False))
+    inside, cut = [100.0, 300.0, 200.0, 360.0], [540.0, 520.0, 640.0, 640.0]  # cut: right and bottom borders
+    out = [core.update(detections(k, [inside, cut]), now_s=k * 0.033) for k in range(3)][-1]
+    flags = {t.bbox_xyxy_px[0] < 320: t.at_edge for t in out.targets}
+    assert flags == {True: False, False: True}
+
+
 def test_service_over_zenoh(router: str, tmp_path: Path) -> None:
     weights = small_model(tmp_path / "h.json")
     proc = uavugv(

@@ -127,9 +127,17 @@ class Controller:
             return None
         if self.s.target == "track":
             return next((t for t in est.targets if t.track_id == self.s.target_track_id), None)
-        best = max(est.targets, key=lambda t: t.area)
+        # Boxes fully in view first: one cut by the frame edge is either a UGV partly out of view or not a UGV at
+        # all (a near obstacle taken for one flipped the choice back and forth for a whole trial, seed 130039).
+        best = max(est.targets, key=lambda t: (not t.at_edge, t.area))
         locked = next((t for t in est.targets if self._target_id is not None and t.track_id == self._target_id), None)
-        if locked is not None and locked.track_id >= 0 and best.area <= locked.area * (1.0 + self.s.switch_margin):
+        # Keep the current target (it may be slipping under C1) unless another, no worse placed, looks
+        # switch_margin bigger.
+        if (
+            locked is not None
+            and locked.track_id >= 0
+            and (best.at_edge > locked.at_edge or best.area <= locked.area * (1.0 + self.s.switch_margin))
+        ):
             return locked
         return best
 
