@@ -79,7 +79,9 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     avoid_clear_s: Seconds = 0.5  # p_coll below the exit level this long → resume
     avoid_vy_mps: Speed = 0.3
     avoid_yaw_gain: Rate = 0.5  # rad/s per unit of steering
-    avoid_timeout_s: Seconds = 10.0  # still blocked after this → abort
+    # Still blocked after this → abort. 10 s aborted seed 130006 (every real model): the UGV drove past a pillar, the
+    # UAV kept facing it so the pillar stayed ahead, and the alarm ended just after 10 s; with 20 s it landed.
+    avoid_timeout_s: Seconds = 20.0
 
     # Land: C2 must see the pad on consecutive frames; centre on its offset, descend when centred.
     pad_confidence: Prob = 0.6
