@@ -310,6 +310,17 @@ def test_target_nearest_with_hysteresis() -> None:
     assert sim.step(targets=((1, 10.0, 0.02),)).target_id == 1  # locked one gone: nearest again
 
 
+def test_a_target_slipping_out_of_view_is_coasted_to_before_another_is_taken() -> None:
+    sim = Sim(coast_s=1.0, speed_alpha=1.0, approach_vx_mps=0.8)
+    sim.run(3, targets=((1, 0.0, 0.08), (2, 20.0, 0.01)))
+    assert sim.ctl.state == "approach"
+    cmd = sim.step(targets=((2, 20.0, 0.01),))  # 1 gone (under the UAV), 2 still in view
+    assert cmd.state == "approach" and cmd.reason == "target lost" and cmd.vx_mps == pytest.approx(0.8)
+    assert sim.run(int(0.8 / DT), targets=((2, 20.0, 0.01),)).state == "approach"
+    cmd = sim.run(int(0.4 / DT), targets=((2, 20.0, 0.01),))  # coast_s over: the other UGV, aligned on first
+    assert cmd.state == "align" and cmd.target_id == 2
+
+
 def test_a_box_at_the_frame_edge_never_takes_over_from_one_in_view() -> None:
     sim = Sim(switch_margin=0.25)
     # No lock yet: the box fully in view wins over a bigger one cut by the edge (maybe a near obstacle).

@@ -141,6 +141,12 @@ class Controller:
             return locked
         return best
 
+    def _slipped_away(self, est: Message | None, now: float) -> bool:
+        """The locked target is missing from the estimate, last seen within coast_s."""
+        ids = {t.track_id for t in est.targets} if isinstance(est, HeadingEstimate) else set()
+        seen = self._target_seen_s
+        return self._target_id not in ids and seen is not None and now - seen <= self.s.coast_s
+
     # --- the loop
     def update(
         self,
@@ -173,6 +179,10 @@ class Controller:
         pad = self._fresh("landing", now)
         target = self._choose(est if isinstance(est, HeadingEstimate) else None)
         switched = target is not None and self._target_id is not None and target.track_id != self._target_id
+        if switched and self.state == "approach" and self._slipped_away(est, now):
+            # The target being approached left C1 (it slips under the UAV near the end): coast on towards its pad
+            # rather than turn to another UGV in view (seed 140028: three UGVs, the near one dropped 1 m short).
+            target, switched = None, False
         if target is not None:
             self._target_id = target.track_id
             self._target_seen_s = now
