@@ -24,7 +24,7 @@ import msgspec
 import numpy as np
 
 from schemas.messages import Box, CollisionRisk, Detections, Header, HeadingEstimate, HeadingTarget, LandingStatus
-from services.heading.core import EDGE_PX
+from services.common.boxes import at_edge
 
 log = logging.getLogger(__name__)
 Source = Literal["model", "truth"]
@@ -208,7 +208,7 @@ class Stack:
                     heading_deg=self._noisy(truth[d.truth].rel_heading_deg),
                     bbox_xyxy_px=d.xyxy,
                     area=min(1.0, (x2 - x1) * (y2 - y1) / (w * h)),
-                    at_edge=min(x1, y1, w - x2, h - y2) <= EDGE_PX,
+                    at_edge=at_edge(d.xyxy, w, h),
                 )
             )
         return HeadingEstimate(header=_hdr(seq, "heading"), frame_seq=seq, targets=targets)

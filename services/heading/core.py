@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from schemas.messages import Detections, HeadingTarget
+from services.common.boxes import at_edge
 from services.heading.baseline import Camera
 from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.model import Predictor
@@ -26,7 +27,6 @@ from services.heading.tracker import Tracker, TrackerConfig
 
 SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
 SHIPPED_CROP = SHIPPED.with_name("heading_crop.pt")
-EDGE_PX = 2.0  # a box within this of an image border is flagged `at_edge`
 
 
 def crop_path(settings: HeadingSettings) -> Path | None:
@@ -120,7 +120,6 @@ class HeadingCore:
             )
             smoothed = float(np.clip(f.update(float(heading), t_s), -180.0, 180.0))
             area = float((box[2] - box[0]) * (box[3] - box[1]) / (det.width * det.height))
-            edge = bool(min(box[0], box[1], det.width - box[2], det.height - box[3]) <= EDGE_PX)
             out.append(
                 HeadingTarget(
                     track_id=track.track_id,
@@ -128,7 +127,7 @@ class HeadingCore:
                     uncertainty_deg=float(min(max(spread, 0.0), 360.0)),
                     bbox_xyxy_px=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
                     area=float(min(max(area, 0.0), 1.0)),
-                    at_edge=edge,
+                    at_edge=at_edge(box, det.width, det.height),
                 )
             )
         return Output(out, det.header.valid, det.frame_seq, det.header.stamp_ns, ann_ms)
