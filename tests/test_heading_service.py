@@ -7,6 +7,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import stop, uavugv, wait_until
 
 from schemas.messages import Box, Detections, Header, HeadingEstimate
@@ -132,6 +133,14 @@ def test_core_uses_the_crop_model_when_the_frame_is_at_hand(tmp_path: Path) -> N
         out = core.update(detections(k, [b]), now_s=k * 0.033, image=image if k != 1 else None)
     assert core.crop_used == 2 and core.crop_fallback == 1
     assert len(out.targets) == 1 and np.isfinite(out.targets[0].heading_deg)
+    # Loaded ahead (the service does, before it says it is up), the model gets its camera from the first frame.
+    warm = HeadingCore.from_settings(settings)
+    warm.warm()
+    assert warm._crop is not None and warm._crop.camera is None
+    for k in range(3):
+        again = warm.update(detections(k, [b]), now_s=k * 0.033, image=image if k != 1 else None)
+    assert warm._crop.camera is not None
+    assert again.targets[0].heading_deg == pytest.approx(out.targets[0].heading_deg, abs=1e-6)
     # save_crop wrote the ONNX export beside the checkpoint; ONNX Runtime and torch give the same headings.
     onnx, torch_ = crop.load_crop(ckpt, cam), crop.load_crop(ckpt, cam, backend="torch")
     assert onnx.session is not None and torch_.session is None

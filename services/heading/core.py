@@ -63,6 +63,7 @@ class HeadingCore:
     crop_fallback: int = 0  # frames with a crop model but no matching image: the box model instead
     _crop: Any = None
     _crop_path: Path | None = None
+    _crop_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         s = self.settings
@@ -132,13 +133,20 @@ class HeadingCore:
             )
         return Output(out, det.header.valid, det.frame_seq, det.header.stamp_ns, ann_ms)
 
-    def _crop_model(self, width: int, height: int) -> Any:
-        """The crop model (crop.py; ONNX Runtime, torch to load it), loaded on first use; imported by name so the
-        box-only path never needs torch."""
+    def warm(self) -> None:
+        """Load the crop model now (torch + ONNX Runtime: seconds on a busy CPU), so a service that says it is up
+        can answer its first frame at once and a stop signal is never held up behind an import."""
         if self._crop is None and self._crop_path is not None:
+            self._crop = importlib.import_module("services.heading.crop").load_crop(self._crop_path, None)
+
+    def _crop_model(self, width: int, height: int) -> Any:
+        """The crop model (crop.py; ONNX Runtime, torch to load it), loaded on first use unless `warm` ran, with
+        the camera for this frame size; imported by name so the box-only path never needs torch."""
+        self.warm()
+        if self._crop is not None and self._crop_size != (width, height):
             s = self.settings
-            camera = Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
-            self._crop = importlib.import_module("services.heading.crop").load_crop(self._crop_path, camera)
+            self._crop.camera = Camera.from_fov(width, height, s.fov_deg, s.pitch_deg, s.camera_height_m, s.mount_x_m)
+            self._crop_size = (width, height)
         return self._crop
 
     def _predict(

@@ -22,6 +22,7 @@ log = logging.getLogger("heading")
 def main(argv: list[str] | None = None) -> int:
     settings = load_settings(HeadingSettings, "heading", argv, description=__doc__)
     core = HeadingCore.from_settings(settings)
+    core.warm()  # before the liveliness token: up means able to answer
     lag = core.lag()
     log.info(
         "model %s (%s features, %d member(s)); smoothing %s: ramp lag %.1f ms, 90%% step %.0f ms, "
