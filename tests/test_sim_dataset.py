@@ -85,3 +85,20 @@ def test_contact_sheet(one_worker: Path) -> None:
     sheet = contact_sheet(one_worker, n=6, cols=3, size=64, seed=1)
     assert sheet.shape == (128, 192, 3) and sheet.dtype.name == "uint8"
     assert (sheet[..., 1] > sheet[..., 0] + 100).any()  # green boxes were drawn
+
+
+def test_ugv_distance_option_bounds_where_ugvs_start() -> None:
+    import numpy as np
+
+    from services.sim.dataset import build_config, parser
+    from services.sim.scene import sample_ugvs, view_origin
+
+    cfg = build_config(parser().parse_args(["--out", "x", "--frames", "1", "--ugv-distance", "2-3.5"]))
+    assert cfg.ugv_distance_m == (2.0, 3.5)
+    uav = (0.0, 0.0, 1.5, 0.0)
+    ox, oy, _ = view_origin(cfg, uav)
+    rng = np.random.default_rng(0)
+    starts = [t for _ in range(20) for t in sample_ugvs(cfg, rng, uav, 20.0, 3)]
+    assert starts and all(2.0 - 1e-6 <= math.hypot(t.x - ox, t.y - oy) <= 3.5 + 1e-6 for t in starts)
+    with pytest.raises(SystemExit, match="ugv-distance"):
+        build_config(parser().parse_args(["--out", "x", "--frames", "1", "--ugv-distance", "4-2"]))

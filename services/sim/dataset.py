@@ -56,6 +56,11 @@ def build_config(a: argparse.Namespace) -> WorldConfig:
         over["obstacle_count"] = _range(a.obstacles, int)
     if a.light:
         over["light_gain"] = _range(a.light)
+    if a.ugv_distance:
+        lo, hi = _range(a.ugv_distance)
+        if not 0 < lo <= hi:
+            raise SystemExit(f"--ugv-distance {a.ugv_distance}: want 0 < LO <= HI metres")
+        over["ugv_distance_m"] = (lo, hi)
     if a.uav_pose:
         over["uav_pose"] = a.uav_pose
     if a.pitch_range:
@@ -236,6 +241,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ugvs", default=None, metavar="LO-HI", help="UGV count range, e.g. 1-3")
     p.add_argument("--obstacles", default=None, metavar="LO-HI", help="obstacle count range, e.g. 0-3")
     p.add_argument("--light", default=None, metavar="LO-HI", help="brightness gain range, e.g. 0.75-1.25")
+    p.add_argument(
+        "--ugv-distance",
+        default=None,
+        metavar="LO-HI",
+        help="UGV ground distance from the camera, m (default 1.5-10; never nearer than the view's bottom edge + 0.3)",
+    )
     p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"])
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--episode-frames", type=int, default=None, help="detection: frames per driving episode (20)")
