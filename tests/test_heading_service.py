@@ -15,7 +15,7 @@ from services.heading.core import HeadingCore
 from services.heading.features import box_features
 from services.heading.model import ModelConfig, TrainConfig
 from services.heading.settings import HeadingSettings
-from services.heading.synth import generate
+from services.heading.synth import generate, write
 from services.heading.train import fit
 from services.runtime import Node, NodeSettings
 
@@ -186,3 +186,24 @@ def test_service_uses_frames_for_the_crop_model_over_zenoh(router: str, tmp_path
             wait_until(pump, 60, "the heading service to use the crop model")
     finally:
         stop(proc, 10)
+
+
+def test_crop_training_takes_several_datasets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    from services.heading import crop
+    from services.heading.baseline import Camera
+    from services.heading.dataset import load_rows
+
+    monkeypatch.setattr(crop, "CACHE", tmp_path / "cache")
+    cam = Camera.from_fov(640, 640)
+    dirs = [write(tmp_path / f"d{i}", generate(24, 10 + i, cam), cam, 60.0, images=True) for i in range(2)]
+    parts = [load_rows(d) for d in dirs]
+    rc = crop.main(
+        ["--data", ",".join(map(str, dirs)), "--out", str(tmp_path / "run")]
+        + ["--features", "geo", "--epochs", "1", "--width", "8"]
+    )
+    assert rc == 0
+    report = json.loads((tmp_path / "run" / "train.json").read_text())
+    assert report["train_rows"] == sum(int((p.clean & (p.split == "train")).sum()) for p in parts)
+    assert report["val"]["n"] + report["test"]["n"] == sum(int((p.clean & (p.split != "train")).sum()) for p in parts)

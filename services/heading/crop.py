@@ -6,7 +6,8 @@ and a global average pool give 64 numbers, joined with the standardised box feat
 predicts the standardised heading. Training mirrors each sample left-right half the time (image flipped,
 box mirrored, heading negated): exact for a camera with no roll mounted on the UAV's axis.
 
-Offline experiment (train / eval on a dataset with images); the service uses box-only models.
+Trained and evaluated offline on datasets with images (`--data` takes several folders, comma-separated); the
+heading service and the closed loop use the shipped one by default, with the C1 frame each detection came from.
 """
 
 from __future__ import annotations
@@ -225,12 +226,12 @@ def main(argv: list[str] | None = None) -> int:
     import time
 
     from services.heading.baseline import camera_for_dataset
-    from services.heading.dataset import load_rows
+    from services.heading.dataset import concat, load_rows
     from services.heading.features import NEEDS_CAMERA
     from services.heading.train import add_common_args, boxes_for, metrics
 
     p = argparse.ArgumentParser(prog="uavugv train heading-crop", description=__doc__)
-    add_common_args(p)
+    add_common_args(p, many=True)
     p.add_argument("--out", required=True)
     p.add_argument("--features", choices=["paper", "box", "geo"], default="box")
     p.add_argument("--epochs", type=int, default=30)
@@ -239,14 +240,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    rows = load_rows(args.data)
-    camera = camera_for_dataset(args.data, int(rows.width[0]), int(rows.height[0]), args.fov_deg, args.pitch_deg)
-    cam = camera if args.features in NEEDS_CAMERA else None
-    xyxy, matched = boxes_for(rows, args.data, args.boxes or "truth", args.detector_weights)
-    keep = rows.clean & matched
+    dirs = [d for d in args.data.split(",") if d]
+    parts, boxes, ok, images = [], [], [], []
+    camera = None
     t0 = time.monotonic()
-    crops = crops_for(rows, args.data, xyxy)
-    log.info("crops for %d rows in %.0f s", len(rows), time.monotonic() - t0)
+    for d in dirs:
+        part = load_rows(d)
+        cam_d = camera_for_dataset(d, int(part.width[0]), int(part.height[0]), args.fov_deg, args.pitch_deg)
+        if camera is not None and cam_d != camera:
+            raise SystemExit(f"{d}: its camera differs from {dirs[0]}'s; train on datasets with one C1 camera")
+        camera = cam_d
+        xyxy_d, matched_d = boxes_for(part, d, args.boxes or "truth", args.detector_weights)
+        parts.append(part)
+        boxes.append(xyxy_d)
+        ok.append(matched_d)
+        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
+    rows, xyxy, matched, crops = concat(parts), np.concatenate(boxes), np.concatenate(ok), np.concatenate(images)
+    cam = camera if args.features in NEEDS_CAMERA else None
+    keep = rows.clean & matched
+    log.info("crops for %d rows from %d dataset(s) in %.0f s", len(rows), len(dirs), time.monotonic() - t0)
     tr = keep & (rows.split == "train")
     t0 = time.monotonic()
     model = train_crop(
@@ -267,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
         "epochs": args.epochs,
         "train_s": round(time.monotonic() - t0, 1),
         "boxes": args.boxes or "truth",
+        "data": dirs,
+        "train_rows": int(tr.sum()),
     }
     for split in ("val", "test"):
         m = keep & (rows.split == split)

@@ -51,6 +51,16 @@ class Rows:
         return ~(self.occluded | self.cut_off)
 
 
+def concat(parts: list[Rows]) -> Rows:
+    """Rows of several datasets as one (a row's `image` stays relative to its own folder: keep per-folder work,
+    such as reading crops, before joining)."""
+    keys = set.intersection(*(set(r.extra) for r in parts))
+    return Rows(
+        *(np.concatenate([getattr(r, f) for r in parts]) for f in Rows.__dataclass_fields__ if f != "extra"),
+        {k: np.concatenate([r.extra[k] for r in parts]) for k in sorted(keys)},
+    )
+
+
 def _bool(value: str) -> bool:
     return value.strip().lower() in ("1", "true", "yes", "y", "t")
 

@@ -118,8 +118,9 @@ def resolve_config(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfig]:
     return model, train
 
 
-def add_common_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", default="data/heading_train", help="dataset folder with frames.csv")
+def add_common_args(p: argparse.ArgumentParser, many: bool = False) -> None:
+    what = "dataset folder(s) with frames.csv, comma-separated" if many else "dataset folder with frames.csv"
+    p.add_argument("--data", default="data/heading_train", help=what)
     p.add_argument("--boxes", choices=["truth", "detector"], default=None, help="where boxes come from")
     p.add_argument("--detector-weights", default=None, help="detector model for --boxes detector")
     p.add_argument("--fov-deg", type=float, default=60.0, help="vertical camera FOV when the dataset does not say")
