@@ -66,3 +66,12 @@ def test_samples_are_balanced_and_deterministic(world: World) -> None:
     # EGL-side effect in services/sim, reported), so images must agree on all but 2% of pixels, not exactly.
     assert all(np.mean(x[0] != y[0]) < 0.02 for x, y in zip(a, b, strict=True))
     assert a[0][0].shape == (320, 320)
+
+
+def test_open_share_draws_free_frames_with_no_obstacle(world: World) -> None:
+    task = CollisionTask(open_share=1.0)
+    for i in (1, 3):
+        _, row = task.sample(world, np.random.default_rng([5, i]), i)
+        assert row["collision"] == 0 and not world.scene.obstacles
+    # Off by default, so datasets made before the option existed come out the same from their seeds.
+    assert CollisionTask().open_share == 0.0

@@ -256,6 +256,12 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="landing: the frame kinds to cycle through, comma-separated (default: the task's 60%%-positive cycle)",
     )
+    p.add_argument(
+        "--open-share",
+        type=float,
+        default=None,
+        help="collision: share of free frames with no obstacle at all, an open floor (default 0)",
+    )
     p.add_argument("--force", action="store_true", help="write into a folder that already holds a dataset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -283,6 +289,11 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"--kinds: {exc}", file=sys.stderr)
             return 2
+    if a.open_share is not None:
+        if a.task != "collision" or not 0.0 <= a.open_share <= 1.0:
+            print("--open-share: a share in [0, 1], for --task collision only", file=sys.stderr)
+            return 2
+        opts["open_share"] = a.open_share
     summary = generate(out, a.frames, a.seed, cfg, a.task, a.workers, opts, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "task_options")}))
     return 0

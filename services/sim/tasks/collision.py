@@ -10,7 +10,7 @@ labelled: a label the camera cannot support only teaches noise.
 Labels are geometric (pybullet closest points between a collision-only corridor body and every obstacle and UGV),
 so they hold for every obstacle in the scene, not only the one the task placed. Half the frames are drawn to be
 positive (an obstacle or a UGV placed in the corridor) and half negative (obstacles placed just beside, beyond or
-below it: the hard cases), and a frame is kept only when the geometric label matches what was drawn, which keeps
+below it: the hard cases; with `open_share`, that share of them an open floor with no obstacle at all), and a frame is kept only when the geometric label matches what was drawn, which keeps
 the classes balanced. A free frame also keeps every body `clear_m` away from the corridor: near misses are
 re-drawn, so the two classes are separated by a dead band instead of meeting at a knife edge. Steering (REP-103, positive = left) points to the free side: away from the lateral centre of
 the nearest blocking body, stronger the nearer it is; 0 when the corridor is free.
@@ -54,8 +54,12 @@ class CollisionTask:
         uav_z: tuple[float, float] = (0.5, 1.7),
         max_tries: int = 40,
         c1_px: int = 320,
+        open_share: float = 0.0,
     ) -> None:
         self.corridor = corridor or Corridor()
+        # Free frames drawn with no obstacle anywhere (an open floor, maybe a far UGV). 0 keeps the original
+        # datasets' draws; DroNet trained without them raised alarms over a bare floor (closed-loop seed 130106).
+        self.open_share = open_share
         self.c1_px = c1_px
         self.uav_z = uav_z
         self.max_tries = max_tries
@@ -150,6 +154,8 @@ class CollisionTask:
                 ugvs.append(Trajectory(kind="parked", x=ox, y=oy, yaw=float(rng.uniform(-math.pi, math.pi)), speed=0.0))
             else:
                 obstacles.append(self._obstacle(rng, ox, oy, tall))
+        elif self.open_share > 0 and rng.random() < self.open_share:
+            obstacles = []
         else:
             for _ in range(int(rng.integers(1, 3))):
                 mode = rng.random()
