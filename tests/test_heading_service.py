@@ -207,3 +207,5 @@ def test_crop_training_takes_several_datasets(tmp_path: Path, monkeypatch: pytes
     report = json.loads((tmp_path / "run" / "train.json").read_text())
     assert report["train_rows"] == sum(int((p.clean & (p.split == "train")).sum()) for p in parts)
     assert report["val"]["n"] + report["test"]["n"] == sum(int((p.clean & (p.split != "train")).sum()) for p in parts)
+    with pytest.raises(SystemExit, match="--boxes"):
+        crop.main(["--data", str(dirs[0]), "--out", str(tmp_path / "bad"), "--boxes", "truth,gt"])

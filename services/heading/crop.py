@@ -241,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     dirs = [d for d in args.data.split(",") if d]
-    parts, boxes, ok, images = [], [], [], []
+    sources = [b for b in (args.boxes or "truth").split(",") if b]
+    if not sources or any(b not in ("truth", "detector") for b in sources):
+        raise SystemExit(f"--boxes {args.boxes}: truth, detector, or both comma-separated")
+    parts, boxes, ok, images, tags = [], [], [], [], []
     camera = None
     t0 = time.monotonic()
     for d in dirs:
@@ -250,12 +253,17 @@ def main(argv: list[str] | None = None) -> int:
         if camera is not None and cam_d != camera:
             raise SystemExit(f"{d}: its camera differs from {dirs[0]}'s; train on datasets with one C1 camera")
         camera = cam_d
-        xyxy_d, matched_d = boxes_for(part, d, args.boxes or "truth", args.detector_weights)
-        parts.append(part)
-        boxes.append(xyxy_d)
-        ok.append(matched_d)
-        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
+        # With both sources each row appears twice: the detector's box teaches the model the box errors it
+        # will see in service, the true box keeps rows the detector missed.
+        for source in sources:
+            xyxy_d, matched_d = boxes_for(part, d, source, args.detector_weights)
+            parts.append(part)
+            boxes.append(xyxy_d)
+            ok.append(matched_d)
+            images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
+            tags.append(np.full(len(part), source))
     rows, xyxy, matched, crops = concat(parts), np.concatenate(boxes), np.concatenate(ok), np.concatenate(images)
+    tag = np.concatenate(tags)
     cam = camera if args.features in NEEDS_CAMERA else None
     keep = rows.clean & matched
     log.info("crops for %d rows from %d dataset(s) in %.0f s", len(rows), len(dirs), time.monotonic() - t0)
@@ -278,13 +286,15 @@ def main(argv: list[str] | None = None) -> int:
         "features": args.features,
         "epochs": args.epochs,
         "train_s": round(time.monotonic() - t0, 1),
-        "boxes": args.boxes or "truth",
+        "boxes": ",".join(sources),
         "data": dirs,
         "train_rows": int(tr.sum()),
     }
-    for split in ("val", "test"):
-        m = keep & (rows.split == split)
-        report[split] = metrics(model.predict(crops[m], xyxy[m], rows.take(m)), rows.heading_deg[m])
+    for source in sources:
+        for split in ("val", "test"):
+            m = keep & (rows.split == split) & (tag == source)
+            name = split if source == sources[-1] else f"{split}_{source}"  # the last source listed is the headline
+            report[name] = metrics(model.predict(crops[m], xyxy[m], rows.take(m)), rows.heading_deg[m])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     save_crop(model, out / "heading_crop.pt", args.width, report)

@@ -121,7 +121,10 @@ def resolve_config(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfig]:
 def add_common_args(p: argparse.ArgumentParser, many: bool = False) -> None:
     what = "dataset folder(s) with frames.csv, comma-separated" if many else "dataset folder with frames.csv"
     p.add_argument("--data", default="data/heading_train", help=what)
-    p.add_argument("--boxes", choices=["truth", "detector"], default=None, help="where boxes come from")
+    if many:
+        p.add_argument("--boxes", default=None, help="where boxes come from: truth, detector, or truth,detector")
+    else:
+        p.add_argument("--boxes", choices=["truth", "detector"], default=None, help="where boxes come from")
     p.add_argument("--detector-weights", default=None, help="detector model for --boxes detector")
     p.add_argument("--fov-deg", type=float, default=60.0, help="vertical camera FOV when the dataset does not say")
     p.add_argument("--pitch-deg", type=float, default=20.0, help="camera pitch when the dataset does not say")
