@@ -196,3 +196,12 @@ def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
     assert matched.tolist() == [True, False, False]
     np.testing.assert_allclose(xyxy[0], b[0] + [2, 0, 2, 0])
     np.testing.assert_allclose(xyxy[1:], b[1:])  # unmatched rows keep their truth box but are flagged
+
+
+def test_eval_defaults_to_what_the_service_runs() -> None:
+    from services.heading.core import crop_path
+    from services.heading.eval import SHIPPED, default_weights
+    from services.heading.settings import HeadingSettings
+
+    shipped_crop = crop_path(HeadingSettings())
+    assert default_weights() == (shipped_crop if shipped_crop is not None else SHIPPED)

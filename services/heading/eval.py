@@ -25,6 +25,14 @@ from services.heading.model import Predictor
 from services.heading.train import add_common_args, boxes_for, features_for, metrics
 
 SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
+SHIPPED_CROP = SHIPPED.with_name("heading_crop.pt")
+
+
+def default_weights() -> Path:
+    """What the heading service runs by default: the crop model when it ships, else the box model."""
+    return SHIPPED_CROP if SHIPPED_CROP.exists() else SHIPPED
+
+
 log = logging.getLogger("heading.eval")
 
 
@@ -128,13 +136,17 @@ def draw(out: Path, split: str, pred: np.ndarray, true: np.ndarray) -> list[str]
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uavugv eval heading", description=__doc__)
     add_common_args(p)
-    p.add_argument("--weights", default=None, help=f"checkpoint (default: the shipped {SHIPPED.name})")
+    p.add_argument(
+        "--weights",
+        default=None,
+        help=f"checkpoint (default: what the service runs, the shipped {SHIPPED_CROP.name}, else {SHIPPED.name})",
+    )
     p.add_argument("--split", choices=["test", "val", "all", "val+test"], default="val+test")
     p.add_argument("--plots", default="runs/heading_eval", help="folder for the PNGs ('' for none)")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
-    weights = Path(args.weights or SHIPPED)
+    weights = Path(args.weights) if args.weights else default_weights()
     predictor = weights if weights.suffix == ".pt" else Predictor.load(weights)
     splits = ["val", "test"] if args.split == "val+test" else [args.split]
     report = evaluate(
@@ -147,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         args.pitch_deg,
         Path(args.plots) if args.plots else None,
     )
-    report["weights"] = str(args.weights or SHIPPED)
+    report["weights"] = str(weights)
     print(json.dumps(report))
     return 0
 
