@@ -97,10 +97,13 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     centre_kp: Gain = 1.5  # m/s per unit of normalised offset
     centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
     centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)
-    descent_mps: Speed = 0.3
+    # 0.5 (max_vz_mps), was 0.3: the less time spent low over a moving UGV, the less chance it carries the UAV
+    # into an obstacle beside its path, which no camera here sees (truth inputs, 400 trials, seeds 30000 + 40000:
+    # 8 such collisions at 0.3/0.4, 4 at 0.5/0.5; all real models, 60 trials, seed 160000: success 0.983 -> 1.0).
+    descent_mps: Speed = 0.5
     touchdown_pad_size: Prob = 0.7  # pad this big in C2 (too close to see well): descend blind for touchdown_s
     touchdown_s: Seconds = 4.0  # then landed (no contact sensor: the timer stands for one)
-    touchdown_mps: Speed = 0.4  # descent speed of the final phase (faster: less drift while C2 sees too little)
+    touchdown_mps: Speed = 0.5  # descent speed of the final phase (faster: less drift while C2 sees too little)
     c2_up_is_forward: bool = True  # C2 image top points along body +x (else body −x)
 
     # Abort: climb for a while, then search again.
