@@ -86,6 +86,7 @@ def make_world(tc: TrialConfig, seed: int) -> Any:
         ugv_speed_mps=tc.ugv_speed_mps,
         ugv_count=tc.ugv_count,
         obstacle_count=tc.obstacle_count,
+        obstacle_path_clear_s=tc.max_time_s,  # no UGV drives through an obstacle within a trial
     )
     return World(cfg)
 

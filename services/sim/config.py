@@ -42,6 +42,10 @@ class WorldConfig(msgspec.Struct, frozen=True, kw_only=True):
     ugv_count: tuple[int, int] = (1, 3)
     obstacle_count: tuple[int, int] = (0, 3)
     ugv_distance_m: tuple[float, float] = (1.5, 10.0)  # from the UAV, along the ground
+    # Seconds of every UGV's path that obstacles keep clear of (0: only their start points). UGVs are kinematic
+    # and would drive straight through an obstacle in their way, carrying a landing UAV into it; real ones stop
+    # or steer round. The closed-loop eval sets its trial length here.
+    obstacle_path_clear_s: float = 0.0
     ugv_speed_mps: tuple[float, float] = (0.2, 1.0)
     trajectories: tuple[TrajectoryKind, ...] = TRAJECTORY_KINDS
     light_gain: tuple[float, float] = (0.75, 1.25)  # image brightness multiplier

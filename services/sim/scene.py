@@ -6,12 +6,15 @@ import math
 
 import numpy as np
 
+from services.sim.bodies import HUSKY_HALF_M
 from services.sim.config import Lighting, Obstacle, Scene, Trajectory, WorldConfig
 from services.sim.geometry import focal_px, ground_distance_range
+from services.sim.trajectory import UnicycleState
 from services.sim.trajectory import sample as sample_trajectory
 
 N_FLOORS = 12
 MIN_GAP_M = 1.4  # between UGV starts, and between a UGV start and an obstacle
+PATH_MARGIN_M = 0.15  # between a UGV's footprint circle and an obstacle's, anywhere along the UGV's path
 
 
 def view_origin(cfg: WorldConfig, uav: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -64,6 +67,31 @@ def sample_ugvs(
     return tuple(out)
 
 
+def path_points(tr: Trajectory, duration_s: float, dt: float = 0.1) -> np.ndarray:
+    """(N, 2) ground positions of a trajectory over `duration_s`, the world's integration at a coarser step."""
+    state, pts, t = UnicycleState(tr), [(tr.x, tr.y)], 0.0
+    while t < duration_s:
+        state.advance(t, dt)
+        t += dt
+        pts.append((state.x, state.y))
+    return np.asarray(pts)
+
+
+def _obstacle_at(rng: np.random.Generator, x: float, y: float) -> Obstacle:
+    grey = float(rng.uniform(0.15, 0.9))
+    if rng.random() < 0.5:
+        size = (float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.4)))
+        return Obstacle(kind="box", x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi)), size=size, grey=grey)
+    r = float(rng.uniform(0.08, 0.3))
+    return Obstacle(kind="pillar", x=x, y=y, size=(r, r, float(rng.uniform(1.0, 2.5))), grey=grey)
+
+
+def _clear_of(ob: Obstacle, paths: list[np.ndarray]) -> bool:
+    radius = math.hypot(ob.size[0], ob.size[1]) / 2.0 if ob.kind == "box" else ob.size[0]
+    gap = radius + math.hypot(*HUSKY_HALF_M) + PATH_MARGIN_M
+    return all(float(np.min(np.hypot(p[:, 0] - ob.x, p[:, 1] - ob.y))) >= gap for p in paths)
+
+
 def sample_obstacles(
     cfg: WorldConfig,
     rng: np.random.Generator,
@@ -71,24 +99,33 @@ def sample_obstacles(
     pitch_deg: float,
     count: int,
     keep_clear: list[tuple[float, float]],
+    paths: list[np.ndarray] | None = None,
 ) -> tuple[Obstacle, ...]:
+    """`paths` (see `path_points`): obstacles also keep clear of the UGVs' whole paths; one that finds no such
+    place in 30 tries is left out. Without them the draws are exactly the original ones (old seeds replay)."""
     ox, oy, oyaw = view_origin(cfg, uav)
     lo, hi = view_distances(cfg, uav[2], pitch_deg)
     out: list[Obstacle] = []
     for _ in range(count):
+        placed: Obstacle | None = None
         for _try in range(30):
             d = float(rng.uniform(lo + 0.5, hi + 1.0))
             b = float(rng.uniform(-1.1, 1.1)) * half_hfov(cfg)
             x, y = ox + d * math.cos(oyaw + b), oy + d * math.sin(oyaw + b)
-            if _far_enough(x, y, keep_clear + [(o.x, o.y) for o in out], MIN_GAP_M):
-                break
-        grey = float(rng.uniform(0.15, 0.9))
-        if rng.random() < 0.5:
-            size = (float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.4)))
-            out.append(Obstacle(kind="box", x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi)), size=size, grey=grey))
-        else:
-            r = float(rng.uniform(0.08, 0.3))
-            out.append(Obstacle(kind="pillar", x=x, y=y, size=(r, r, float(rng.uniform(1.0, 2.5))), grey=grey))
+            far = _far_enough(x, y, keep_clear + [(o.x, o.y) for o in out], MIN_GAP_M)
+            if paths is None:
+                if far:
+                    break
+                continue
+            if far:
+                ob = _obstacle_at(rng, x, y)
+                if _clear_of(ob, paths):
+                    placed = ob
+                    break
+        if paths is None:
+            out.append(_obstacle_at(rng, x, y))
+        elif placed is not None:
+            out.append(placed)
     return tuple(out)
 
 
@@ -109,7 +146,9 @@ def sample_scene(cfg: WorldConfig, rng: np.random.Generator, seed: int) -> Scene
     n_ugv = int(rng.integers(cfg.ugv_count[0], cfg.ugv_count[1] + 1))
     ugvs = sample_ugvs(cfg, rng, uav, pitch, min(n_ugv, cfg.max_ugvs))
     n_obs = int(rng.integers(cfg.obstacle_count[0], cfg.obstacle_count[1] + 1))
-    obstacles = sample_obstacles(cfg, rng, uav, pitch, min(n_obs, cfg.max_obstacles), [(t.x, t.y) for t in ugvs])
+    paths = [path_points(t, cfg.obstacle_path_clear_s) for t in ugvs] if cfg.obstacle_path_clear_s > 0 else None
+    starts = [(t.x, t.y) for t in ugvs]
+    obstacles = sample_obstacles(cfg, rng, uav, pitch, min(n_obs, cfg.max_obstacles), starts, paths)
     return Scene(
         seed=seed,
         uav=uav,
