@@ -19,21 +19,19 @@ from typing import Any
 import numpy as np
 
 from services.heading.baseline import Camera, baseline_heading_deg, camera_for_dataset
+from services.heading.core import SHIPPED, SHIPPED_CROP, crop_path
 from services.heading.dataset import Rows, load_rows
 from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.model import Predictor
+from services.heading.settings import HeadingSettings
 from services.heading.train import add_common_args, boxes_for, features_for, metrics
 
-SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
-SHIPPED_CROP = SHIPPED.with_name("heading_crop.pt")
+log = logging.getLogger("heading.eval")
 
 
 def default_weights() -> Path:
     """What the heading service runs by default: the crop model when it ships, else the box model."""
-    return SHIPPED_CROP if SHIPPED_CROP.exists() else SHIPPED
-
-
-log = logging.getLogger("heading.eval")
+    return crop_path(HeadingSettings()) or SHIPPED
 
 
 def evaluate(
