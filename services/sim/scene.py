@@ -112,16 +112,14 @@ def sample_obstacles(
             d = float(rng.uniform(lo + 0.5, hi + 1.0))
             b = float(rng.uniform(-1.1, 1.1)) * half_hfov(cfg)
             x, y = ox + d * math.cos(oyaw + b), oy + d * math.sin(oyaw + b)
-            far = _far_enough(x, y, keep_clear + [(o.x, o.y) for o in out], MIN_GAP_M)
-            if paths is None:
-                if far:
-                    break
+            if not _far_enough(x, y, keep_clear + [(o.x, o.y) for o in out], MIN_GAP_M):
                 continue
-            if far:
-                ob = _obstacle_at(rng, x, y)
-                if _clear_of(ob, paths):
-                    placed = ob
-                    break
+            if paths is None:
+                break
+            ob = _obstacle_at(rng, x, y)
+            if _clear_of(ob, paths):
+                placed = ob
+                break
         if paths is None:
             out.append(_obstacle_at(rng, x, y))
         elif placed is not None:
