@@ -192,6 +192,7 @@ def test_land_final_descent_then_landed() -> None:
         centre_ki=0.0,
         descent_mps=0.3,
         touchdown_mps=0.4,
+        touchdown_hold="last",
     )
     sim.step(landing=pad(0, visible=True))
     assert sim.ctl.state == "land"
@@ -204,6 +205,25 @@ def test_land_final_descent_then_landed() -> None:
     cmd = sim.run(6)
     assert cmd.state == "landed" and (cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps) == (0, 0, 0, 0)
     assert sim.run(5, send=()).state == "landed"  # terminal, even with no inputs
+
+
+@pytest.mark.parametrize("hold", ["integral", "last"])
+def test_final_descent_flies_the_integral_term_blind(hold: str) -> None:
+    """Blind in the final descent, the UAV flies the PI's integral (its UGV-velocity estimate), not the last
+    proportional answer to an offset read off a pad that overflows C2 — unless told to hold the last command."""
+    sim = Sim(
+        pad_confirm_frames=1, touchdown_pad_size=0.6, centre_kp=1.5, centre_ki=1.0, centre_tolerance=0.25,
+        touchdown_hold=hold,
+    )
+    for _ in range(30):  # a pad creeping ahead (image up) for a second: the integral builds up
+        sim.step(landing=pad(0, visible=True, size=0.3, oy=-0.1))
+    sim.step(landing=pad(0, visible=True, size=0.9, oy=-0.2))  # big: the final descent starts on a jumpy offset
+    ix = sim.ctl._integral[0]
+    cmd = sim.step()  # too close to see
+    assert cmd.state == "land" and cmd.vz_mps < 0.0
+    want = 1.0 * ix if hold == "integral" else 1.5 * 0.2 + 1.0 * ix
+    assert cmd.vx_mps == pytest.approx(want) and cmd.vy_mps == pytest.approx(0.0)
+    assert ix == pytest.approx(31 * DT * 0.1 + DT * 0.1, rel=0.05)
 
 
 def test_land_climbs_clear_of_an_obstacle_then_descends_again() -> None:

@@ -317,7 +317,7 @@ class Controller:
         if not seen or pad is None:
             # Pad briefly out of view (or, in the final descent, too close to see): keep the last velocity, which
             # follows the UGV; never descend blind except in the final descent.
-            vx, vy = self._hold
+            vx, vy = self._final_hold() if final else self._hold
             vz = -self.s.touchdown_mps if final else 0.0
             return self._out(vx, vy, vz, 0.0, "final descent" if final else "pad out of view", seq)
         vx, vy = self._centre(dt, pad)
@@ -328,6 +328,16 @@ class Controller:
         vz = -(self.s.touchdown_mps if final else self.s.descent_mps) if centred or final else 0.0
         why = f"pad at ({pad.offset_x:+.2f}, {pad.offset_y:+.2f}) size {pad.size:.2f}"
         return self._out(vx, vy, vz, 0.0, ("final descent: " if final else "") + why, seq)
+
+    def _final_hold(self) -> tuple[float, float]:
+        """The velocity flown blind in the final descent. `integral`: the PI's integral term alone, its estimate of
+        the UGV's velocity; the proportional part answers offsets measured while the pad overflows C2, which jump
+        between frames (seed 170000: −0.20/+0.24 to +0.03/−0.02), and held for the whole blind phase it carried
+        the UAV off the pad. `last`: the last command, P term included."""
+        if self.s.touchdown_hold == "last":
+            return self._hold
+        ix, iy = self._integral
+        return self.s.centre_ki * ix, self.s.centre_ki * iy
 
     def _centre(self, dt: float, pad: LandingStatus) -> tuple[float, float]:
         """PI on the pad's offset in C2. Image +y is down; with the image top along body +x, a pad below centre

@@ -103,6 +103,7 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     descent_mps: Speed = 0.5
     touchdown_pad_size: Prob = 0.7  # pad this big in C2 (too close to see well): descend blind for touchdown_s
     touchdown_s: Seconds = 4.0  # then landed (no contact sensor: the timer stands for one)
+    touchdown_hold: Literal["integral", "last"] = "integral"  # flown blind in the final descent (see core)
     touchdown_mps: Speed = 0.5  # descent speed of the final phase (faster: less drift while C2 sees too little)
     c2_up_is_forward: bool = True  # C2 image top points along body +x (else body −x)
 
