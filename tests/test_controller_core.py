@@ -212,7 +212,11 @@ def test_final_descent_flies_the_integral_term_blind(hold: str) -> None:
     """Blind in the final descent, the UAV flies the PI's integral (its UGV-velocity estimate), not the last
     proportional answer to an offset read off a pad that overflows C2 — unless told to hold the last command."""
     sim = Sim(
-        pad_confirm_frames=1, touchdown_pad_size=0.6, centre_kp=1.5, centre_ki=1.0, centre_tolerance=0.25,
+        pad_confirm_frames=1,
+        touchdown_pad_size=0.6,
+        centre_kp=1.5,
+        centre_ki=1.0,
+        centre_tolerance=0.25,
         touchdown_hold=hold,
     )
     for _ in range(30):  # a pad creeping ahead (image up) for a second: the integral builds up
