@@ -412,3 +412,26 @@ def test_crossing_target_is_tracked_without_lag() -> None:
     assert lag_p == pytest.approx(6.0 / 2.0, rel=0.1)  # rate / kp
     assert final_error(yaw_kp=2.0, yaw_ki=1.0, yaw_ff=0.0) < 0.2
     assert final_error(yaw_kp=2.0, yaw_ki=0.0, yaw_ff=1.0) < 0.2
+
+
+def test_lead_keeps_up_with_a_ramping_bearing_rate() -> None:
+    """A UGV crossing ahead of an approaching UAV: its bearing rate ramps up. With the airframe's yaw lag and 10 Hz
+    headings, the rate feed-forward alone trails the ramp; extrapolating the rate over the lag (bearing_lead_s)
+    removes most of that error."""
+
+    def mean_error(lead: float) -> float:
+        sim = Sim(speed_alpha=1.0, yaw_kp=1.0, yaw_ff=1.0, bearing_lead_s=lead, response_tau_s=0.25)
+        bearing, yaw, rate, errs = 0.0, 0.0, 0.0, []
+        for k in range(120):  # 4 s at 30 Hz; a heading every third step (10 Hz)
+            rate_target = math.radians(4.0) * (k * DT)  # the bearing rate ramps at 4 °/s²
+            bearing += rate_target * DT
+            err = math.degrees(bearing - yaw)
+            cmd = sim.step(targets=((1, err, 0.01),), send=("heading", "collision", "landing") if k % 3 == 0 else ())
+            rate += (cmd.yaw_rate_radps - rate) * (1.0 - math.exp(-DT / 0.25))  # first-order airframe
+            yaw += rate * DT
+            if k >= 60:
+                errs.append(abs(err))
+        return sum(errs) / len(errs)
+
+    without, with_lead = mean_error(0.0), mean_error(0.3)
+    assert with_lead < 0.6 * without

@@ -71,6 +71,7 @@ class Controller:
         self._yaw_i = 0.0
         self._avoid_side = 1.0
         self._bearing_rate = 0.0
+        self._bearing_accel = 0.0
         self._prev_err: tuple[int, float, float, float] | None = None  # track id, error (rad), when, own yaw
         # Our own yaw, dead-reckoned from the yaw-rate commands through the airframe's first-order response (no
         # IMU here). A target's bearing in the lab frame is this plus its measured error.
@@ -273,12 +274,19 @@ class Controller:
         if prev is not None and prev[0] == target.track_id and 0.0 < gap <= 0.5:
             meas = (err - prev[1] + self._yaw_angle - prev[3]) / gap
             b = self._alpha(self.s.bearing_rate_alpha, gap)
-            self._bearing_rate = (1.0 - b) * self._bearing_rate + b * meas
+            rate = (1.0 - b) * self._bearing_rate + b * meas
+            c = self._alpha(self.s.bearing_accel_alpha, gap)
+            self._bearing_accel = (1.0 - c) * self._bearing_accel + c * (rate - self._bearing_rate) / gap
+            self._bearing_rate = rate
         elif prev is None or gap > 0.0:
             self._bearing_rate = 0.0
+            self._bearing_accel = 0.0
         if prev is None or gap > 0.0:  # a second update at the same instant adds no rate information
             self._prev_err = (target.track_id, err, now, self._yaw_angle)
-        return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * self._bearing_rate
+        # A crossing UGV's bearing rate ramps up as the UAV closes in; the lead term extrapolates the rate over the
+        # loop's lag (airframe response + filter + a frame) so the turn keeps up with the ramp.
+        ff = self._bearing_rate + self.s.bearing_lead_s * self._bearing_accel
+        return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * ff
 
     def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:
         if target is None:  # lost (e.g. the UGV slips under C1 at the end of the approach): coast straight on

@@ -66,6 +66,8 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     yaw_ki: Gain = 0.0  # rad/s per rad·s (off: the feed-forward removes the lag, an integral overshoots)
     yaw_ff: Annotated[float, Meta(ge=0.0, le=1.5)] = 1.0  # share of the target's estimated bearing rate fed forward
     bearing_rate_alpha: Alpha = 0.3  # low-pass on that estimate
+    bearing_lead_s: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.0  # extrapolate the rate this far ahead (its ramp)
+    bearing_accel_alpha: Alpha = 0.3  # low-pass on the rate's ramp
     yaw_alpha: Alpha = 1.0
     align_deg: Deg = 1.0  # |error| within this → approach
     realign_deg: Deg = 8.0  # |error| beyond this during approach → align
