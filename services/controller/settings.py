@@ -66,10 +66,12 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     yaw_ki: Gain = 0.0  # rad/s per rad·s (off: the feed-forward removes the lag, an integral overshoots)
     yaw_ff: Annotated[float, Meta(ge=0.0, le=1.5)] = 1.0  # share of the target's estimated bearing rate fed forward
     bearing_rate_alpha: Alpha = 0.3  # low-pass on that estimate
-    bearing_lead_s: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.0  # extrapolate the rate this far ahead (its ramp)
+    bearing_lead_s: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.3  # extrapolate the rate this far ahead (its ramp)
     bearing_accel_alpha: Alpha = 0.3  # low-pass on the rate's ramp
     yaw_alpha: Alpha = 1.0
-    align_deg: Deg = 1.0  # |error| within this → approach
+    # |error| within this → approach. 0.5, was 1.0: a 2-frame approach that began at 0.97° crossed the 1° criterion
+    # as soon as the UAV moved (truth + 0.08° noise, 200 trials each, seeds 30000 / 40000: success 0.995 → 1.0).
+    align_deg: Deg = 0.5
     realign_deg: Deg = 8.0  # |error| beyond this during approach → align
     approach_vx_mps: Speed = 0.8  # v_max of DroNet's (1 − p_coll)·v_max
     heading_slowdown_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 10.0  # speed × max(0, 1 − |err|/this)
