@@ -42,6 +42,13 @@ def test_onnx_matches_pytorch(tiny_weights: tuple[Path, Path]) -> None:
     np.testing.assert_allclose(da[:20, :5], db[:20, :5], rtol=1e-3, atol=0.05)
 
 
+def test_sleeping_worker_threads_give_the_same_boxes(tiny_weights: tuple[Path, Path]) -> None:
+    """spin_wait=False only changes how ORT's two worker threads wait between runs, never the result."""
+    spin, sleep = (Detector(tiny_weights[1], backend="onnx", threads=2, spin_wait=w) for w in (True, False))
+    x = np.random.default_rng(3).random((2, 1, 64, 64), dtype=np.float32)
+    np.testing.assert_array_equal(spin.forward(x), sleep.forward(x))
+
+
 def test_boxes_come_back_in_source_pixels(tiny_weights: tuple[Path, Path]) -> None:
     det = Detector(tiny_weights[1], backend="onnx", threads=1)
     # A 200x100 frame letterboxes to 64x32 + 16 px of padding on top: a box at input (10, 26)-(30, 36)

@@ -118,8 +118,10 @@ class Detector:
         conf: float = 0.25,
         iou: float = 0.45,
         max_det: int = 300,
+        spin_wait: bool = True,
     ) -> None:
         self.conf, self.iou, self.max_det = conf, iou, max_det
+        self.spin_wait = spin_wait
         weights = Path(weights) if weights else None
         if backend == "auto":
             backend = "onnx" if (weights is None or weights.suffix == ".onnx") else "torch"
@@ -136,6 +138,8 @@ class Detector:
         so = ort.SessionOptions()
         so.intra_op_num_threads = self.threads
         so.inter_op_num_threads = 1
+        if not self.spin_wait:
+            so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         providers = ["CPUExecutionProvider"]
         if "CUDAExecutionProvider" in ort.get_available_providers():

@@ -20,7 +20,13 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
         from services.detector.infer import Detector
 
         det = Detector(
-            s.weights or None, backend=s.backend, threads=s.threads, imgsz=s.imgsz or None, conf=s.conf, iou=s.iou
+            s.weights or None,
+            backend=s.backend,
+            threads=s.threads,
+            imgsz=s.imgsz or None,
+            conf=s.conf,
+            iou=s.iou,
+            spin_wait=s.spin_wait,
         )
         if det.backend == "torch":
             import torch

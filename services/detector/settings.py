@@ -13,6 +13,9 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     weights: str = ""  # .onnx or .pt; empty: the shipped ONNX model
     backend: Literal["auto", "onnx", "torch"] = "auto"
     threads: Annotated[int, Meta(ge=1, le=64)] = 2
+    # ONNX Runtime's worker threads busy-wait between runs (its default). On a small CPU shared with the other
+    # services that burns a core they need; false lets them sleep.
+    spin_wait: bool = True
     imgsz: Annotated[int, Meta(ge=0, le=4096, multiple_of=32)] = 0  # 0: the model's own input size
     conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
     iou: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.45
