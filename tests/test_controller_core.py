@@ -435,3 +435,19 @@ def test_lead_keeps_up_with_a_ramping_bearing_rate() -> None:
 
     without, with_lead = mean_error(0.0), mean_error(0.3)
     assert with_lead < 0.6 * without
+
+
+def test_no_lead_on_a_slow_heading_stream() -> None:
+    """Headings 0.25 s apart (4 Hz): the lead is off, and the yaw commands are those of bearing_lead_s = 0."""
+
+    def commands(lead: float, max_gap: float = 0.15) -> list[float]:
+        sim = Sim(yaw_kp=1.0, yaw_ff=1.0, bearing_lead_s=lead, bearing_lead_max_gap_s=max_gap)
+        out = []
+        for k in range(60):
+            err = 0.05 * k * k  # a ramping error
+            send = ("heading", "collision", "landing") if k % 7 == 0 else ("collision", "landing")
+            out.append(sim.step(targets=((1, err, 0.01),), send=send).yaw_rate_radps)
+        return out
+
+    assert commands(0.3) == commands(0.0)
+    assert commands(0.3, max_gap=0.3) != commands(0.0)  # allowed at that gap, the lead does act

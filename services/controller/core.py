@@ -72,6 +72,7 @@ class Controller:
         self._avoid_side = 1.0
         self._bearing_rate = 0.0
         self._bearing_accel = 0.0
+        self._heading_gap = 0.0  # between the last two headings of the target
         self._prev_err: tuple[int, float, float, float] | None = None  # track id, error (rad), when, own yaw
         # Our own yaw, dead-reckoned from the yaw-rate commands through the airframe's first-order response (no
         # IMU here). A target's bearing in the lab frame is this plus its measured error.
@@ -285,7 +286,12 @@ class Controller:
             self._prev_err = (target.track_id, err, now, self._yaw_angle)
         # A crossing UGV's bearing rate ramps up as the UAV closes in; the lead term extrapolates the rate over the
         # loop's lag (airframe response + filter + a frame) so the turn keeps up with the ramp.
-        ff = self._bearing_rate + self.s.bearing_lead_s * self._bearing_accel
+        # Only on a fast heading stream: from headings 0.25 s apart (the real-time demo at ~4 fps, frames ~0.1 s old)
+        # the slope of a rate is mostly latency and noise, and the lead set the yaw loop swinging ±10°.
+        if gap > 0.0:
+            self._heading_gap = gap
+        lead = self.s.bearing_lead_s if 0.0 < self._heading_gap <= self.s.bearing_lead_max_gap_s else 0.0
+        ff = self._bearing_rate + lead * self._bearing_accel
         return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * ff
 
     def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:

@@ -68,6 +68,7 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     bearing_rate_alpha: Alpha = 0.3  # low-pass on that estimate
     bearing_lead_s: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.3  # extrapolate the rate this far ahead (its ramp)
     bearing_accel_alpha: Alpha = 0.3  # low-pass on the rate's ramp
+    bearing_lead_max_gap_s: Annotated[float, Meta(ge=0.0, le=2.0)] = 0.15  # no lead when headings come further apart
     yaw_alpha: Alpha = 1.0
     # |error| within this → approach. 0.5, was 1.0: a 2-frame approach that began at 0.97° crossed the 1° criterion
     # as soon as the UAV moved (truth + 0.08° noise, 200 trials each, seeds 30000 / 40000: success 0.995 → 1.0).
