@@ -53,6 +53,18 @@ def test_closed_loop_with_rendered_frames(capsys: pytest.CaptureFixture[str], tm
     assert out["success_rate"] == 1.0
 
 
+def test_world_seed_defaults_to_the_run_seed_and_can_be_set(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The world seed draws the floor textures the models see: a trial replays only in its run's world."""
+    built: list[int] = []
+    real = cl.make_world
+    monkeypatch.setattr(cl, "make_world", lambda tc, seed: built.append(seed) or real(tc, seed))
+    assert run(capsys, tmp_path, "--trials", "1", "--seed", "5", "--no-plot")["world_seed"] == 5
+    assert run(capsys, tmp_path, "--trials", "1", "--seed", "6", "--world-seed", "4", "--no-plot")["world_seed"] == 4
+    assert built == [5, 4]
+
+
 def test_closed_loop_refuses_a_bad_controller_setting(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert cl.main(["--trials", "1", "--out", str(tmp_path), "--set", "max_vx_mps=99"]) == 2
     assert "max_vx_mps" in capsys.readouterr().err

@@ -252,12 +252,14 @@ def run_parallel(
     tc: TrialConfig,
     seeds: list[int],
     workers: int,
+    world_seed: int | None = None,
 ) -> Any:
     """Trials in `workers` processes (each its own world and models), yielded in seed order; the per-frame
     detector times and crop counts land in `stack`, so the summary is the same as one process would give."""
     import multiprocessing as mp
 
-    with mp.get_context("spawn").Pool(workers, _worker_init, (tc, stack_kw, settings, seeds[0])) as pool:
+    world_seed = seeds[0] if world_seed is None else world_seed
+    with mp.get_context("spawn").Pool(workers, _worker_init, (tc, stack_kw, settings, world_seed)) as pool:
         for trial, det_ms, crop in pool.imap(_worker_trial, seeds):
             stack.det_ms.extend(det_ms)
             stack.heading_crop_frames[0] += crop[0]
@@ -321,6 +323,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     )
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=1000)
+    p.add_argument(
+        "--world-seed",
+        type=int,
+        default=None,
+        help="seed of the world, which draws the floor textures (default: --seed). A trial is replayed as it ran "
+        "with --seed S --trials 1 --world-seed S0, S0 being the --seed of the run it came from",
+    )
     p.add_argument("--transport", choices=["inproc", "zenoh"], default="inproc")
     p.add_argument(
         "--workers",
@@ -396,11 +405,12 @@ def main(argv: list[str] | None = None) -> int:
         heading_settings={"smoothing": "none", **_pairs(args.heading_set)},
     )
     stack = Stack(**stack_kw)
+    world_seed = args.seed if args.world_seed is None else args.world_seed
     t0 = time.monotonic()
     trials: list[Trial] = []
     if args.workers > 1 and args.transport == "inproc":
         seeds = [args.seed + i for i in range(args.trials)]
-        for i, t in enumerate(run_parallel(stack, stack_kw, settings, tc, seeds, args.workers)):
+        for i, t in enumerate(run_parallel(stack, stack_kw, settings, tc, seeds, args.workers, world_seed)):
             trials.append(t)
             print(
                 f"trial {i + 1}/{args.trials} seed {t.seed}: {t.outcome} success={t.success} "
@@ -409,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
         return _finish(args, trials, stack, tc, settings, time.monotonic() - t0)
-    world = make_world(tc, args.seed)
+    world = make_world(tc, world_seed)
     link = None
     if args.transport == "zenoh":
         from services.evaluate.zenoh_loop import ZenohController
@@ -444,6 +454,7 @@ def _finish(
 ) -> int:
     summary = summarise(trials, stack, tc, wall_s, args.transport)
     summary["workers"] = args.workers if args.transport == "inproc" else 1
+    summary["world_seed"] = args.seed if args.world_seed is None else args.world_seed
     summary["controller"] = msgspec.to_builtins(settings)
     from services.evaluate.report import write_report
 
