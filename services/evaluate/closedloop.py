@@ -252,13 +252,12 @@ def run_parallel(
     tc: TrialConfig,
     seeds: list[int],
     workers: int,
-    world_seed: int | None = None,
+    world_seed: int,
 ) -> Any:
     """Trials in `workers` processes (each its own world and models), yielded in seed order; the per-frame
     detector times and crop counts land in `stack`, so the summary is the same as one process would give."""
     import multiprocessing as mp
 
-    world_seed = seeds[0] if world_seed is None else world_seed
     with mp.get_context("spawn").Pool(workers, _worker_init, (tc, stack_kw, settings, world_seed)) as pool:
         for trial, det_ms, crop in pool.imap(_worker_trial, seeds):
             stack.det_ms.extend(det_ms)
@@ -363,7 +362,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--heading-set", action="append", default=[], metavar="KEY=VALUE", help="a heading service setting (model)"
     )
     p.add_argument("--no-plot", action="store_true")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.world_seed is None:
+        args.world_seed = args.seed
+    return args
 
 
 def _pairs(pairs: list[str]) -> dict[str, Any]:
@@ -405,12 +407,11 @@ def main(argv: list[str] | None = None) -> int:
         heading_settings={"smoothing": "none", **_pairs(args.heading_set)},
     )
     stack = Stack(**stack_kw)
-    world_seed = args.seed if args.world_seed is None else args.world_seed
     t0 = time.monotonic()
     trials: list[Trial] = []
     if args.workers > 1 and args.transport == "inproc":
         seeds = [args.seed + i for i in range(args.trials)]
-        for i, t in enumerate(run_parallel(stack, stack_kw, settings, tc, seeds, args.workers, world_seed)):
+        for i, t in enumerate(run_parallel(stack, stack_kw, settings, tc, seeds, args.workers, args.world_seed)):
             trials.append(t)
             print(
                 f"trial {i + 1}/{args.trials} seed {t.seed}: {t.outcome} success={t.success} "
@@ -419,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
         return _finish(args, trials, stack, tc, settings, time.monotonic() - t0)
-    world = make_world(tc, world_seed)
+    world = make_world(tc, args.world_seed)
     link = None
     if args.transport == "zenoh":
         from services.evaluate.zenoh_loop import ZenohController
@@ -454,7 +455,7 @@ def _finish(
 ) -> int:
     summary = summarise(trials, stack, tc, wall_s, args.transport)
     summary["workers"] = args.workers if args.transport == "inproc" else 1
-    summary["world_seed"] = args.seed if args.world_seed is None else args.world_seed
+    summary["world_seed"] = args.world_seed
     summary["controller"] = msgspec.to_builtins(settings)
     from services.evaluate.report import write_report
 
