@@ -130,3 +130,22 @@ def test_one_file_for_every_service(tmp_path: Path) -> None:
     s = load_settings(DemoSettings, "demo", ["--config", cfg])
     assert (s.vehicle, s.rate_hz) == ("ugv1", 8.0)  # shared key kept, own table wins, other tables ignored
     assert load_settings(DemoSettings, "camera", ["--config", cfg]).rate_hz == 5.0
+
+
+def test_nice_lowers_the_service_process_priority() -> None:
+    # In a child process, so the test runner keeps its own priority.
+    import subprocess
+    import sys
+
+    code = (
+        "import os\n"
+        "from services.runtime import Node, NodeSettings\n"
+        "before = os.nice(0)\n"
+        "s = NodeSettings(mode='peer', connect=[], listen=['tcp/127.0.0.1:0'], nice=3)\n"
+        "with Node('t', s, install_signals=False):\n"
+        "    print(os.nice(0) - before)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "3"
+    with pytest.raises(msgspec.ValidationError):
+        msgspec.convert({"nice": 20}, NodeSettings)

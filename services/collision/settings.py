@@ -13,6 +13,9 @@ class CollisionSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     weights: str = ""  # checkpoint path; empty = the shipped services/collision/weights/dronet.pt
     backend: Literal["onnx", "torch"] = "onnx"
     threads: Annotated[int, Meta(ge=1, le=16)] = 1
+    # Off the frame-to-command path: yield the cores to the detector when they contend (bench latency p50
+    # 21.5 -> 19.4 ms, p99 45 -> 28 ms on 2 cores). Its own ~4 ms a frame still fits in the gaps.
+    nice: Annotated[int, Meta(ge=0, le=19)] = 10
     max_age_s: Annotated[float, Meta(gt=0.0, le=10.0)] = 0.3  # a frame older than this gives an invalid output
     period_s: Annotated[float, Meta(gt=0.0, le=10.0)] = 0.1  # without frames, publish invalid at this period
     max_frames: Annotated[int, Meta(ge=0)] = 0  # stop after this many frames (0 = never), for tests

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -109,6 +110,8 @@ class Node:
         if self._install_signals and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, self._on_signal)
             signal.signal(signal.SIGINT, self._on_signal)
+        if self.settings.nice and hasattr(os, "nice"):
+            os.nice(self.settings.nice)
         self.session = open_session(self.settings.zenoh())
         self._token = self.session.liveliness().declare_token(liveliness_key(self.vehicle, self.service))
         self._status = self.publisher("status")
