@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,9 +35,20 @@ def _fixture(seed: int = 0, n_images: int = 40) -> tuple[list[np.ndarray], list[
     return preds, gts
 
 
-def _coco(preds: list[np.ndarray], gts: list[np.ndarray]) -> tuple[float, float]:
+def _coco(
+    preds: list[np.ndarray], gts: list[np.ndarray], ignore: list[np.ndarray] | None = None
+) -> tuple[float, float]:
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
+
+    class IgnoringEval(COCOeval):  # type: ignore[misc]
+        # pycocotools reads `ignore` only from iscrowd (which also changes the IoU); set it after _prepare so
+        # flagged boxes keep the plain IoU and get COCO's ignore matching, as ours do.
+        def _prepare(self) -> None:
+            super()._prepare()
+            for anns in self._gts.values():
+                for a in anns:
+                    a["ignore"] = int(a["flag"])
 
     anns = [
         {
@@ -46,8 +58,13 @@ def _coco(preds: list[np.ndarray], gts: list[np.ndarray]) -> tuple[float, float]
             "bbox": [x1, y1, x2 - x1, y2 - y1],
             "area": (x2 - x1) * (y2 - y1),
             "iscrowd": 0,
+            "flag": bool(f),
         }
-        for k, (i, (c, x1, y1, x2, y2)) in enumerate((i, row) for i, g in enumerate(gts) for row in g)
+        for k, (i, (c, x1, y1, x2, y2), f) in enumerate(
+            (i, row, f)
+            for i, g in enumerate(gts)
+            for row, f in zip(g, np.zeros(len(g), bool) if ignore is None else ignore[i], strict=True)
+        )
     ]
     gt = COCO()
     gt.dataset = {
@@ -62,7 +79,7 @@ def _coco(preds: list[np.ndarray], gts: list[np.ndarray]) -> tuple[float, float]
     ]
     with contextlib.redirect_stdout(io.StringIO()):
         gt.createIndex()
-        ev = COCOeval(gt, gt.loadRes(dets), "bbox")
+        ev = IgnoringEval(gt, gt.loadRes(dets), "bbox")
         ev.evaluate()
         ev.accumulate()
         ev.summarize()
@@ -88,3 +105,50 @@ def test_perfect_and_empty() -> None:
     none = evaluate([np.zeros((0, 6))], g)
     assert none.map50 == 0.0 and none.recall == 0.0
     assert box_iou(g[0][:, 1:], g[0][:, 1:]).diagonal().tolist() == [1.0, 1.0]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ignored_boxes_match_pycocotools(seed: int) -> None:
+    pytest.importorskip("pycocotools")
+    preds, gts = _fixture(seed)
+    rng = np.random.default_rng(100 + seed)
+    ignore = [rng.random(len(g)) < 0.3 for g in gts]
+    ours = evaluate(preds, gts, ignore=ignore)
+    ref50, ref50_95 = _coco(preds, gts, ignore)
+    assert ours.map50 == pytest.approx(ref50, abs=1e-9)
+    assert ours.map50_95 == pytest.approx(ref50_95, abs=1e-9)
+    assert ours.map50 != pytest.approx(evaluate(preds, gts).map50, abs=1e-6)
+
+
+def test_a_detection_on_an_ignored_box_counts_neither_way() -> None:
+    g = [np.array([[0, 10, 10, 50, 60], [0, 100, 100, 140, 180]], float)]
+    on_b, on_a = [100, 100, 140, 180, 0.9, 0], [10, 10, 50, 60, 0.8, 0]
+    p = [np.array([on_b, on_a], float)]
+    ignored = evaluate(p, g, ignore=[np.array([False, True])])
+    assert ignored.map50 == 1.0 and ignored.precision == 1.0 and ignored.recall == 1.0
+    dropped = evaluate(p, [g[0][:1]])  # removing the box instead leaves its detection a false positive
+    assert dropped.map50 < 1.0
+    # A detection overlapping both takes the regular box, even where the ignored one overlaps it more.
+    g2 = [np.array([[0, 0, 0, 100, 100], [0, 10, 0, 110, 100]], float)]
+    p2 = [np.array([[8, 0, 108, 100, 0.9, 0]], float)]
+    assert evaluate(p2, g2, ignore=[np.array([False, True])]).map50 == 1.0
+    assert evaluate(p2, g2, ignore=[np.array([True, False])]).map50 == 1.0
+
+
+def test_flags_come_from_the_sims_frames_csv(tmp_path: Path) -> None:
+    from services.detector.evaluate import flagged
+
+    (tmp_path / "images" / "test").mkdir(parents=True)
+    image = tmp_path / "images" / "test" / "000000.png"
+    (tmp_path / "frames.csv").write_text(
+        "frame,split,image,x1,y1,x2,y2,occluded,cut_off\n"
+        "0,test,images/test/000000.png,10,10,50,60,0,0\n"
+        "0,test,images/test/000000.png,100,100,140,180,1,0\n"
+        "1,test,images/test/000001.png,0,5,30,40,0,1\n"
+    )
+    labels = np.array([[100.5, 99.5, 140, 180.5], [10, 10, 50.5, 60]])  # label order differs, boxes rounded
+    assert flagged(image, labels).tolist() == [True, False]
+    assert flagged(image.parent / "000001.png", np.array([[0, 5, 30, 40.0]])).tolist() == [True]
+    assert flagged(image.parent / "000002.png", np.zeros((0, 4))).tolist() == []  # a frame without UGVs
+    (tmp_path / "other" / "images" / "test").mkdir(parents=True)
+    assert flagged(tmp_path / "other" / "images" / "test" / "x.png", labels) is None  # no frames.csv

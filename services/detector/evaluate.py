@@ -8,9 +8,11 @@ mAP needs the low-confidence tail, so detection here runs at conf 0.001, NMS IoU
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,7 +21,7 @@ from torch import nn
 
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
-from services.detector.metrics import DetectionMetrics, evaluate
+from services.detector.metrics import DetectionMetrics, box_iou, evaluate
 
 
 def validate(
@@ -51,6 +53,42 @@ def validate(
     return evaluate(preds, gts)
 
 
+def _flag_table(image: Path) -> dict[str, list[tuple[float, float, float, float, bool]]]:
+    """frames.csv of the dataset holding `image`: image path -> [(x1, y1, x2, y2, flagged)]; {} without one."""
+    root = Path(image).resolve().parent.parent.parent
+    key = str(root)
+    if key not in _FLAGS:
+        table: dict[str, list[tuple[float, float, float, float, bool]]] = {}
+        path = root / "frames.csv"
+        if path.is_file():
+            with path.open(newline="") as f:
+                for r in csv.DictReader(f):
+                    if "occluded" not in r:
+                        break
+                    bad = r["occluded"] == "1" or r.get("cut_off", "0") == "1"
+                    box = (float(r["x1"]), float(r["y1"]), float(r["x2"]), float(r["y2"]), bad)
+                    table.setdefault(str(root / r["image"]), []).append(box)
+        _FLAGS[key] = table
+    return _FLAGS[key]
+
+
+_FLAGS: dict[str, dict[str, list[tuple[float, float, float, float, bool]]]] = {}
+
+
+def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
+    """Per label box, whether the sim flagged it (under half visible, or cut off by the border); None when the
+    dataset has no frames.csv flags. Label boxes are matched to frames.csv rows by IoU (same box, rounding)."""
+    rows = _flag_table(image).get(str(Path(image).resolve()))
+    if rows is None:
+        return None if not _flag_table(image) else np.zeros(len(gt_xyxy), bool)
+    if not len(gt_xyxy):
+        return np.zeros(0, bool)
+    ref = np.array([r[:4] for r in rows], float)
+    iou = box_iou(gt_xyxy, ref)
+    best = iou.argmax(1)
+    return np.array([rows[b][4] for b in best], bool) & (iou.max(1) > 0.5)
+
+
 def run_eval(
     data: str, weights: str | None, split: str, imgsz: int | None, backend: str, threads: int, limit: int | None = None
 ) -> dict[str, Any]:
@@ -59,15 +97,28 @@ def run_eval(
         raise FileNotFoundError(f"no images for split {split!r} under {data}/images")
     det = Detector(weights, backend=backend, threads=threads, imgsz=imgsz, conf=0.001, iou=0.6, max_det=100)
     preds, gts, times = [], [], []
+    ignore: list[np.ndarray] | None = []
     for p in paths:
         img = read_gray(p)
         h, w = img.shape
         lab = read_labels(p)
         gts.append(np.c_[lab[:, 0], xywhn_to_xyxy(lab[:, 1:], w, h)])
+        flags = flagged(p, gts[-1][:, 1:5])
+        ignore = None if ignore is None or flags is None else [*ignore, flags]
         t0 = time.perf_counter()
         preds.append(det([img])[0])
         times.append((time.perf_counter() - t0) * 1e3)
     m = evaluate(preds, gts)
+    # The same predictions with the UGVs the sim flags (under half visible, or cut off by the border) counted
+    # neither way: where the remaining misses are, and the figure comparable to a benchmark that leaves those out.
+    unflagged: dict[str, Any] = {}
+    if ignore is not None:
+        u = evaluate(preds, gts, ignore=ignore)
+        unflagged = {
+            "map50_unflagged": round(u.map50, 4),
+            "map50_95_unflagged": round(u.map50_95, 4),
+            "flagged_boxes": int(sum(int(f.sum()) for f in ignore)),
+        }
     return {
         "map50": round(m.map50, 4),
         "map50_95": round(m.map50_95, 4),
@@ -76,6 +127,7 @@ def run_eval(
         "f1_conf": round(m.f1_conf, 3),
         "images": m.images,
         "boxes": int(sum(len(g) for g in gts)),
+        **unflagged,
         "ms_per_image": round(float(np.mean(times)), 2),
         "ms_p50": round(float(np.median(times)), 2),
         "imgsz": det.imgsz,

@@ -36,21 +36,33 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.maximum(area_a[:, None] + area_b[None] - inter, 1e-12)
 
 
-def _match(det: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """det (n, 4) sorted by descending score, gt (m, 4) -> (n, T) bool: true positive at each IoU threshold."""
-    tp = np.zeros((len(det), len(IOU_THRESHOLDS)), bool)
+def _match(det: np.ndarray, gt: np.ndarray, ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """det (n, 4) sorted by descending score, gt (m, 4) -> (tp, ign), each (n, T) bool at each IoU threshold.
+
+    `ignore` (m,) marks ground truths that count neither way (COCO's `ignore`): a detection takes the best free
+    regular ground truth above the threshold; only when there is none may it take an ignored one, and it is then
+    left out of the counts (ign) instead of being a false positive.
+    """
+    n_t = len(IOU_THRESHOLDS)
+    tp = np.zeros((len(det), n_t), bool)
+    ign = np.zeros((len(det), n_t), bool)
     if not len(det) or not len(gt):
-        return tp
+        return tp, ign
+    ignored = np.zeros(len(gt), bool) if ignore is None else np.asarray(ignore, bool)
     ious = box_iou(det, gt)  # (n, m)
-    taken = np.zeros((len(IOU_THRESHOLDS), len(gt)), bool)
+    taken = np.zeros((n_t, len(gt)), bool)
     thr = np.minimum(IOU_THRESHOLDS, 1 - 1e-10)[:, None]
     for d in range(len(det)):
-        cand = np.where((ious[d][None] >= thr) & ~taken, ious[d][None], -1.0)  # (T, m)
-        best = cand.argmax(1)
-        ok = cand[np.arange(len(best)), best] >= 0
-        taken[np.nonzero(ok)[0], best[ok]] = True
-        tp[d] = ok
-    return tp
+        free = (ious[d][None] >= thr) & ~taken  # (T, m)
+        for pool, out in ((~ignored, tp), (ignored, ign)):
+            if not pool.any():
+                continue
+            cand = np.where(free & pool & ~(tp[d] | ign[d])[:, None], ious[d][None], -1.0)
+            best = cand.argmax(1)
+            ok = cand[np.arange(n_t), best] >= 0
+            taken[np.nonzero(ok)[0], best[ok]] = True
+            out[d] = ok
+    return tp, ign
 
 
 def _ap(tp: np.ndarray, n_gt: int) -> float:
@@ -69,31 +81,42 @@ def _ap(tp: np.ndarray, n_gt: int) -> float:
     return float(q.mean())
 
 
-def evaluate(preds: list[np.ndarray], gts: list[np.ndarray], max_det: int = 100) -> DetectionMetrics:
-    """preds: per image (n, 6) x1, y1, x2, y2, score, class; gts: per image (m, 5) class, x1, y1, x2, y2."""
-    if len(preds) != len(gts):
-        raise ValueError("one prediction array per ground-truth image")
+def evaluate(
+    preds: list[np.ndarray],
+    gts: list[np.ndarray],
+    max_det: int = 100,
+    ignore: list[np.ndarray] | None = None,
+) -> DetectionMetrics:
+    """preds: per image (n, 6) x1, y1, x2, y2, score, class; gts: per image (m, 5) class, x1, y1, x2, y2;
+    ignore: per image (m,) bool, ground truths that count neither as found nor as missed (see `_match`)."""
+    if len(preds) != len(gts) or (ignore is not None and len(ignore) != len(gts)):
+        raise ValueError("one prediction array (and ignore mask) per ground-truth image")
     classes = sorted({int(c) for g in gts for c in g[:, 0]})
     scores: dict[int, list[np.ndarray]] = {c: [] for c in classes}
     flags: dict[int, list[np.ndarray]] = {c: [] for c in classes}
     n_gt = dict.fromkeys(classes, 0)
-    for p, g in zip(preds, gts, strict=True):
+    skips: dict[int, list[np.ndarray]] = {c: [] for c in classes}
+    for i, (p, g) in enumerate(zip(preds, gts, strict=True)):
+        ig = np.zeros(len(g), bool) if ignore is None else np.asarray(ignore[i], bool)
         for c in classes:
-            gc = g[g[:, 0] == c, 1:5]
-            n_gt[c] += len(gc)
+            gc, igc = g[g[:, 0] == c, 1:5], ig[g[:, 0] == c]
+            n_gt[c] += int((~igc).sum())
             pc = p[p[:, 5] == c]
             pc = pc[np.argsort(-pc[:, 4], kind="mergesort")][:max_det]
             scores[c].append(pc[:, 4])
-            flags[c].append(_match(pc[:, :4], gc))
+            tp, skip = _match(pc[:, :4], gc, igc)
+            flags[c].append(tp)
+            skips[c].append(skip)
     ap = np.zeros((len(classes), len(IOU_THRESHOLDS)))
     curves = []
     for k, c in enumerate(classes):
         s = np.concatenate(scores[c]) if scores[c] else np.zeros(0)
         f = np.concatenate(flags[c]) if flags[c] else np.zeros((0, len(IOU_THRESHOLDS)), bool)
+        sk = np.concatenate(skips[c]) if skips[c] else np.zeros((0, len(IOU_THRESHOLDS)), bool)
         order = np.argsort(-s, kind="mergesort")
-        s, f = s[order], f[order]
-        ap[k] = [_ap(f[:, t], n_gt[c]) for t in range(len(IOU_THRESHOLDS))]
-        curves.append((s, f[:, 0], n_gt[c]))
+        s, f, sk = s[order], f[order], sk[order]
+        ap[k] = [_ap(f[~sk[:, t], t], n_gt[c]) for t in range(len(IOU_THRESHOLDS))]
+        curves.append((s[~sk[:, 0]], f[~sk[:, 0], 0], n_gt[c]))
     p, r, conf = _best_f1(curves)
     return DetectionMetrics(
         map50=float(ap[:, 0].mean()) if classes else 0.0,
