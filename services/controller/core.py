@@ -359,14 +359,32 @@ class Controller:
         fwd = -pad.offset_y if self.s.c2_up_is_forward else pad.offset_y
         left = -pad.offset_x if self.s.c2_up_is_forward else pad.offset_x
         ix, iy = self._integral
-        ix = _clamp(ix + fwd * dt, 2.0)
-        iy = _clamp(iy + left * dt, 2.0)
+        if self.s.centre_windup == "limit":
+            # Anti-windup. While a pad far off-centre saturates the speed limit, integrating on built an integral
+            # worth more than the limit, and once the pad was centred it carried the UAV on past it: the pad slid
+            # out of C2 during the descent and the landing aborted (seeds 230174, 230188). So: no integration
+            # while the output is saturated in the error's direction, and the integral alone never asks for more
+            # than the limit (the same rule as the yaw integral).
+            ix = self._integrate(ix, fwd, dt, self.s.max_vx_mps)
+            iy = self._integrate(iy, left, dt, self.s.max_vy_mps)
+        else:
+            ix = _clamp(ix + fwd * dt, 2.0)
+            iy = _clamp(iy + left * dt, 2.0)
         self._integral = (ix, iy)
         vx = self.s.centre_kp * fwd + self.s.centre_ki * ix
         vy = self.s.centre_kp * left + self.s.centre_ki * iy
         self._vx = vx
         self._hold = (vx, vy)
         return vx, vy
+
+    def _integrate(self, i: float, err: float, dt: float, limit: float) -> float:
+        ki = self.s.centre_ki
+        if ki <= 0.0:
+            return i
+        out = self.s.centre_kp * err + ki * i
+        if abs(out) >= limit and out * err > 0.0:
+            return i
+        return _clamp(i + err * dt, limit / ki)
 
     # --- outputs
     def _alpha(self, alpha: float, dt: float) -> float:
