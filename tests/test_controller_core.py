@@ -242,27 +242,24 @@ def test_land_climbs_clear_of_an_obstacle_then_descends_again() -> None:
     assert cmd.state == "land" and cmd.vz_mps < 0.0
 
 
-@pytest.mark.parametrize("windup", ["limit", "none"])
+@pytest.mark.parametrize("windup", ["clamp", "limit", "none"])
 def test_centring_integral_does_not_wind_up_while_saturated(windup: str) -> None:
-    """A pad far to the side saturates the sideways limit for two seconds; once it is centred the UAV must not be
-    carried on past it by an integral built up meanwhile (the old rule, "none", kept it at 2)."""
+    """A pad far to the side saturates the sideways limit for two seconds, then the UAV overshoots it. The old
+    integral ("none") had grown to 1.8 and kept pushing away at the limit; capped, it pulls back."""
     sim = Sim(pad_confirm_frames=1, centre_kp=1.5, centre_ki=1.0, max_vy_mps=0.5, centre_windup=windup)
     for _ in range(60):
         cmd = sim.step(landing=pad(0, visible=True, ox=-0.9))  # pad to the left (image −x): fly +y, saturated
         assert cmd.vy_mps == pytest.approx(0.5)
     iy = sim.ctl._integral[1]
-    cmd = sim.step(landing=pad(0, visible=True, ox=0.0))  # centred
-    if windup == "limit":
-        assert iy == pytest.approx(0.0, abs=0.05)  # 1.5·0.9 alone saturates: nothing was integrated
-        assert cmd.vy_mps == pytest.approx(0.0, abs=0.05)
-    else:
-        assert iy == pytest.approx(60 * DT * 0.9, rel=0.05)
-        assert cmd.vy_mps == pytest.approx(0.5)  # still pushing at the limit over a centred pad
-    # A steady small offset (a UGV moving sideways) still integrates up, to the limit and no further.
+    want = {"clamp": 0.5, "limit": 0.0, "none": 60 * DT * 0.9}[windup]  # limit: 1.5·0.9 alone saturates
+    assert iy == pytest.approx(want, abs=0.08)
+    past = sim.step(landing=pad(0, visible=True, ox=0.3)).vy_mps  # now to the right of the pad
+    assert past == pytest.approx({"clamp": 0.05, "limit": -0.45, "none": 0.5}[windup], abs=0.03)
+    # A steady small offset (a UGV moving sideways) still integrates up.
     for _ in range(300):
         sim.step(landing=pad(0, visible=True, ox=-0.1))
-    assert 1.0 * sim.ctl._integral[1] <= 0.5 + 1e-9 or windup == "none"
     assert sim.ctl._integral[1] > 0.3
+    assert sim.ctl._integral[1] <= 0.5 + 1e-9 or windup == "none"
 
 
 def test_land_pad_lost_aborts() -> None:

@@ -359,14 +359,20 @@ class Controller:
         fwd = -pad.offset_y if self.s.c2_up_is_forward else pad.offset_y
         left = -pad.offset_x if self.s.c2_up_is_forward else pad.offset_x
         ix, iy = self._integral
+        # Anti-windup. While a pad far off-centre saturates the speed limit, the old integral (clamped only at 2,
+        # four times the sideways limit) built up meanwhile, and once the pad was centred it carried the UAV on
+        # past it: the pad slid out of C2 during the descent and the landing aborted (seeds 230174, 230188).
+        # "clamp" (default): the integral alone never asks for more than the speed limit, which is still above any
+        # UGV's speed, so it goes on learning the UGV's velocity while the UAV chases. "limit" also stops
+        # integrating while the output is saturated; it learned the velocity too slowly for the blind final
+        # descent (PadNet in the loop, 100 trials: one touchdown 0.27 m off centre, none with "clamp").
+        ki = self.s.centre_ki
         if self.s.centre_windup == "limit":
-            # Anti-windup. While a pad far off-centre saturates the speed limit, integrating on built an integral
-            # worth more than the limit, and once the pad was centred it carried the UAV on past it: the pad slid
-            # out of C2 during the descent and the landing aborted (seeds 230174, 230188). So: no integration
-            # while the output is saturated in the error's direction, and the integral alone never asks for more
-            # than the limit (the same rule as the yaw integral).
             ix = self._integrate(ix, fwd, dt, self.s.max_vx_mps)
             iy = self._integrate(iy, left, dt, self.s.max_vy_mps)
+        elif self.s.centre_windup == "clamp" and ki > 0.0:
+            ix = _clamp(ix + fwd * dt, self.s.max_vx_mps / ki)
+            iy = _clamp(iy + left * dt, self.s.max_vy_mps / ki)
         else:
             ix = _clamp(ix + fwd * dt, 2.0)
             iy = _clamp(iy + left * dt, 2.0)

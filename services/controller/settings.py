@@ -101,9 +101,9 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     land_climb_prob: Prob = 1.0
     centre_kp: Gain = 1.5  # m/s per unit of normalised offset
     centre_ki: Gain = 1.0  # integral term: follows a moving UGV without a steady lag
-    # "limit": the integral stops while the output is saturated and alone stays within the speed limit (see core);
-    # "none": the old integral, clamped at 2 (m/s at ki 1, four times the sideways limit).
-    centre_windup: Literal["limit", "none"] = "limit"
+    # Anti-windup of that integral (see core): "clamp" caps it so it alone stays within the speed limit; "limit"
+    # also stops it while the output is saturated; "none": the old rule, clamped at 2.
+    centre_windup: Literal["clamp", "limit", "none"] = "clamp"
     centre_tolerance: Prob = 0.25  # |offset| within this → descend (in metres it shrinks as the UAV descends)
     # 0.5 (max_vz_mps), was 0.3: the less time spent low over a moving UGV, the less chance it carries the UAV
     # into an obstacle beside its path, which no camera here sees (truth inputs, 400 trials, seeds 30000 + 40000:
