@@ -142,10 +142,11 @@ def test_nice_lowers_the_service_process_priority() -> None:
         "from services.runtime import Node, NodeSettings\n"
         "before = os.nice(0)\n"
         "s = NodeSettings(mode='peer', connect=[], listen=['tcp/127.0.0.1:0'], nice=3)\n"
-        "with Node('t', s, install_signals=False):\n"
-        "    print(os.nice(0) - before)\n"
+        "with Node('t', s, install_signals=False), Node('u', s, install_signals=False):\n"
+        "    print(before, os.nice(0))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "3"
+    before, after = map(int, out.stdout.split()[-2:])
+    assert after == max(before, 3)  # at least 3, and a second node in the process adds nothing
     with pytest.raises(msgspec.ValidationError):
         msgspec.convert({"nice": 20}, NodeSettings)

@@ -111,7 +111,11 @@ class Node:
             signal.signal(signal.SIGTERM, self._on_signal)
             signal.signal(signal.SIGINT, self._on_signal)
         if self.settings.nice and hasattr(os, "nice"):
-            os.nice(self.settings.nice)
+            # "At least this nice", not "this much nicer": services composed in one process (tests, a bench) must
+            # not push each other's niceness up step by step.
+            now = os.nice(0)
+            if self.settings.nice > now:
+                os.nice(self.settings.nice - now)
         self.session = open_session(self.settings.zenoh())
         self._token = self.session.liveliness().declare_token(liveliness_key(self.vehicle, self.service))
         self._status = self.publisher("status")

@@ -43,7 +43,7 @@ class NodeSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     multicast: bool = False
     status_period_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 1.0
     log_level: Literal["debug", "info", "warning", "error"] = "info"
-    # Raise the process's niceness by this much at start (Linux/macOS). Services off the frame-to-command path
+    # Raise the process's niceness to at least this at start (Linux/macOS). Services off the frame-to-command path
     # (collision, landing) can yield the two cores to the detector when they contend.
     nice: Annotated[int, Meta(ge=0, le=19)] = 0
 
