@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import sys
 import time
@@ -53,36 +54,35 @@ def validate(
     return evaluate(preds, gts)
 
 
-def _flag_table(image: Path) -> dict[str, list[tuple[float, float, float, float, bool]]]:
-    """frames.csv of the dataset holding `image`: image path -> [(x1, y1, x2, y2, flagged)]; {} without one."""
-    root = Path(image).resolve().parent.parent.parent
-    key = str(root)
-    if key not in _FLAGS:
-        table: dict[str, list[tuple[float, float, float, float, bool]]] = {}
-        path = root / "frames.csv"
-        if path.is_file():
-            with path.open(newline="") as f:
-                for r in csv.DictReader(f):
-                    if "occluded" not in r:
-                        break
-                    bad = r["occluded"] == "1" or r.get("cut_off", "0") == "1"
-                    box = (float(r["x1"]), float(r["y1"]), float(r["x2"]), float(r["y2"]), bad)
-                    table.setdefault(str(root / r["image"]), []).append(box)
-        _FLAGS[key] = table
-    return _FLAGS[key]
+Flags = dict[str, list[tuple[float, float, float, float, bool]]]
 
 
-_FLAGS: dict[str, dict[str, list[tuple[float, float, float, float, bool]]]] = {}
+@functools.cache
+def _flag_table(root: str) -> Flags:
+    """frames.csv under `root` (resolved): image path -> [(x1, y1, x2, y2, flagged)]; {} without one."""
+    table: Flags = {}
+    path = Path(root) / "frames.csv"
+    if path.is_file():
+        with path.open(newline="") as f:
+            for r in csv.DictReader(f):
+                if "occluded" not in r:
+                    break
+                bad = r["occluded"] == "1" or r.get("cut_off", "0") == "1"
+                box = (float(r["x1"]), float(r["y1"]), float(r["x2"]), float(r["y2"]), bad)
+                table.setdefault(str(Path(root) / r["image"]), []).append(box)
+    return table
 
 
 def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
     """Per label box, whether the sim flagged it (under half visible, or cut off by the border); None when the
     dataset has no frames.csv flags. Label boxes are matched to frames.csv rows by IoU (same box, rounding)."""
-    rows = _flag_table(image).get(str(Path(image).resolve()))
-    if rows is None:
-        return None if not _flag_table(image) else np.zeros(len(gt_xyxy), bool)
-    if not len(gt_xyxy):
-        return np.zeros(0, bool)
+    image = Path(image).resolve()
+    table = _flag_table(str(image.parent.parent.parent))  # DIR/images/<split>/<file>
+    if not table:
+        return None
+    rows = table.get(str(image))
+    if rows is None or not len(gt_xyxy):
+        return np.zeros(len(gt_xyxy), bool)
     ref = np.array([r[:4] for r in rows], float)
     iou = box_iou(gt_xyxy, ref)
     best = iou.argmax(1)
@@ -97,14 +97,17 @@ def run_eval(
         raise FileNotFoundError(f"no images for split {split!r} under {data}/images")
     det = Detector(weights, backend=backend, threads=threads, imgsz=imgsz, conf=0.001, iou=0.6, max_det=100)
     preds, gts, times = [], [], []
-    ignore: list[np.ndarray] | None = []
+    ignore: list[np.ndarray] = []
+    all_flagged = True  # every image's dataset has the sim's flags
     for p in paths:
         img = read_gray(p)
         h, w = img.shape
         lab = read_labels(p)
         gts.append(np.c_[lab[:, 0], xywhn_to_xyxy(lab[:, 1:], w, h)])
         flags = flagged(p, gts[-1][:, 1:5])
-        ignore = None if ignore is None or flags is None else [*ignore, flags]
+        all_flagged = all_flagged and flags is not None
+        if flags is not None:
+            ignore.append(flags)
         t0 = time.perf_counter()
         preds.append(det([img])[0])
         times.append((time.perf_counter() - t0) * 1e3)
@@ -112,7 +115,7 @@ def run_eval(
     # The same predictions with the UGVs the sim flags (under half visible, or cut off by the border) counted
     # neither way: where the remaining misses are, and the figure comparable to a benchmark that leaves those out.
     unflagged: dict[str, Any] = {}
-    if ignore is not None:
+    if all_flagged:
         u = evaluate(preds, gts, ignore=ignore)
         unflagged = {
             "map50_unflagged": round(u.map50, 4),
