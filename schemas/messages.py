@@ -88,6 +88,10 @@ class HeadingTarget(Struct, frozen=True, kw_only=True, tag="heading_target"):
     # The box touches an image border: the UGV is cut off (its heading less sure) or it is not a UGV at all — a
     # near obstacle cut by the frame edge was the detector's false positive that stalled closed-loop trials.
     at_edge: bool = False
+    # The track's smoothed detector score. A dark box obstacle scored 0.3-0.87 frame to frame (mean ~0.6) against
+    # ~0.93 for the UGV beside it, and drew the UAV away from it for a whole trial. 1.0 where the source has no
+    # score (simulator truth, older publishers).
+    confidence: Prob = 1.0
 
 
 class HeadingEstimate(Struct, frozen=True, kw_only=True, tag="heading"):

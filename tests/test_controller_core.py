@@ -18,11 +18,21 @@ def hdr(seq: int, valid: bool = True) -> Header:
     return Header(stamp_ns=0, seq=seq, source="test", valid=valid)
 
 
-def heading(
-    seq: int, *targets: tuple[int, float, float] | tuple[int, float, float, bool], valid: bool = True
-) -> HeadingEstimate:
-    """targets: (track_id, heading_deg, area[, at_edge])."""
-    tg = [HeadingTarget(track_id=t[0], heading_deg=t[1], area=t[2], at_edge=bool(t[3:4] and t[3])) for t in targets]
+Target = tuple[int, float, float] | tuple[int, float, float, bool] | tuple[int, float, float, bool, float]
+
+
+def heading(seq: int, *targets: Target, valid: bool = True) -> HeadingEstimate:
+    """targets: (track_id, heading_deg, area[, at_edge[, confidence]])."""
+    tg = [
+        HeadingTarget(
+            track_id=t[0],
+            heading_deg=t[1],
+            area=t[2],
+            at_edge=bool(t[3]) if len(t) > 3 else False,
+            confidence=float(t[4]) if len(t) > 4 else 1.0,
+        )
+        for t in targets
+    ]
     return HeadingEstimate(header=hdr(seq, valid), frame_seq=seq, targets=tg)
 
 
@@ -53,7 +63,7 @@ class Sim:
 
     def step(
         self,
-        targets: tuple[tuple[int, float, float], ...] = (),
+        targets: tuple[Target, ...] = (),
         p: float = 0.0,
         steer: float = 0.0,
         landing: LandingStatus | None = None,
@@ -376,6 +386,30 @@ def test_a_box_at_the_frame_edge_never_takes_over_from_one_in_view() -> None:
     sim.step(targets=((1, 0.0, 0.05),))
     assert sim.step(targets=((1, 0.0, 0.08, True), (3, 4.0, 0.01))).target_id == 1
     assert sim.step(targets=((1, 0.0, 0.08, True), (3, 4.0, 0.2))).target_id == 3  # much bigger and in view
+
+
+def test_a_locked_box_cut_by_the_edge_is_measured_by_its_largest() -> None:
+    # The UGV being approached slips out of the bottom of C1 and its box shrinks: a second UGV further off must
+    # beat its largest box, not the shrinking one, to take over (seed 240074).
+    sim = Sim(switch_margin=0.25)
+    assert sim.step(targets=((1, 0.0, 0.16), (2, -20.0, 0.09))).target_id == 1
+    assert sim.step(targets=((1, 0.0, 0.08, True), (2, -20.0, 0.11))).target_id == 1
+    assert sim.step(targets=((1, 0.0, 0.08, True), (2, -20.0, 0.21))).target_id == 2  # beyond 1.25 x 0.16
+    # A box fully in view is measured as it is: a UGV driving away is overtaken as before.
+    sim = Sim(switch_margin=0.25)
+    sim.step(targets=((1, 0.0, 0.16), (2, -20.0, 0.09)))
+    assert sim.step(targets=((1, 0.0, 0.08), (2, -20.0, 0.11))).target_id == 2
+
+
+def test_confident_tracks_rank_before_bigger_doubtful_ones() -> None:
+    # A near dark box scored ~0.6 beside a UGV at ~0.93 (seed 240051): the UGV is the target, even cut by the edge.
+    sim = Sim(switch_margin=0.25)
+    assert sim.step(targets=((1, 5.0, 0.03, False, 0.93), (2, -12.0, 0.11, False, 0.6))).target_id == 1
+    assert sim.step(targets=((1, 5.0, 0.03, True, 0.93), (2, -12.0, 0.11, False, 0.6))).target_id == 1
+    assert sim.step(targets=((2, -12.0, 0.11, False, 0.6),)).target_id == 2  # the only one: taken
+    # 0 turns the rank off: placement and size alone, the old rule.
+    sim = Sim(switch_margin=0.25, target_confidence=0.0)
+    assert sim.step(targets=((1, 5.0, 0.03, False, 0.93), (2, -12.0, 0.11, False, 0.6))).target_id == 2
 
 
 def test_a_new_target_is_aligned_on_before_the_approach_goes_on() -> None:

@@ -68,3 +68,16 @@ def test_smoothing_lag_is_measured() -> None:
     assert ab.noise_ratio < 1.0 and ema.noise_ratio < 1.0
     f = HeadingFilter("none")
     assert f.update(3.0, 0.0) == 3.0 and f.update(5.0, 0.1) == 5.0
+
+
+def test_track_confidence_is_a_smoothed_score() -> None:
+    tr = Tracker()
+    box = np.array([[10.0, 10.0, 50.0, 40.0]])
+    tr.update(box, np.array([0.9]))
+    assert tr.tracks[0].confidence == 0.9  # the first score
+    for _ in range(3):
+        tr.update(box, np.array([0.3]))  # a low-scoring frame is matched in the second round
+    expect = 0.9
+    for _ in range(3):
+        expect = 0.7 * expect + 0.3 * 0.3
+    assert abs(tr.tracks[0].confidence - expect) < 1e-9 and tr.tracks[0].score == 0.3

@@ -64,7 +64,12 @@ SAMPLES: dict[type[Struct], Struct] = {
         frame_seq=6,
         targets=[
             HeadingTarget(
-                track_id=3, heading_deg=-12.5, uncertainty_deg=0.5, bbox_xyxy_px=(1.5, 2.5, 30.5, 40.5), area=0.25
+                track_id=3,
+                heading_deg=-12.5,
+                uncertainty_deg=0.5,
+                bbox_xyxy_px=(1.5, 2.5, 30.5, 40.5),
+                area=0.25,
+                confidence=0.875,
             )
         ],
     ),
@@ -184,7 +189,7 @@ def test_nan_and_infinities_refused_in_every_float_field(bad: float) -> None:
             with pytest.raises(msgspec.ValidationError):
                 decoder.decode(msgspec.msgpack.encode(tree))
             checked += 1
-    assert checked == 40  # every float field of every sample, nested and tuple ones included
+    assert checked == 41  # every float field of every sample, nested and tuple ones included
 
 
 def test_wrong_tag_refused() -> None:

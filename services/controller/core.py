@@ -64,6 +64,7 @@ class Controller:
         self._yaw = 0.0
         self._target_id: int | None = None
         self._target_seen_s: float | None = None
+        self._target_peak_area = 0.0  # the locked target's largest box so far (see _choose)
         self._clear_since: float | None = None
         self._pad_streak = 0
         self._pad_seen_s: float | None = None
@@ -129,18 +130,25 @@ class Controller:
             return None
         if self.s.target == "track":
             return next((t for t in est.targets if t.track_id == self.s.target_track_id), None)
-        # Boxes fully in view first: one cut by the frame edge is either a UGV partly out of view or not a UGV at
-        # all (a near obstacle taken for one flipped the choice back and forth for a whole trial, seed 130039).
-        best = max(est.targets, key=lambda t: (not t.at_edge, t.area))
+        # Confident tracks first (target_confidence), then boxes fully in view: one cut by the frame edge is either
+        # a UGV partly out of view or not a UGV at all (a near obstacle taken for one flipped the choice back and
+        # forth for a whole trial, seed 130039); then the biggest.
+        sure = self.s.target_confidence
+
+        def rank(t: HeadingTarget) -> tuple[bool, bool]:
+            return t.confidence >= sure, not t.at_edge
+
+        best = max(est.targets, key=lambda t: (*rank(t), t.area))
         locked = next((t for t in est.targets if self._target_id is not None and t.track_id == self._target_id), None)
         # Keep the current target (it may be slipping under C1) unless another, no worse placed, looks
-        # switch_margin bigger.
-        if (
-            locked is not None
-            and locked.track_id >= 0
-            and (best.at_edge > locked.at_edge or best.area <= locked.area * (1.0 + self.s.switch_margin))
-        ):
-            return locked
+        # switch_margin bigger. A locked box cut by the frame edge understates its UGV, so it is measured by the
+        # largest box it had while locked: near the end of an approach the UGV slips out of the bottom of C1 and
+        # its box shrinks, and a second UGV further off overtook it and drew the UAV away 1.3 m short of the pad
+        # (seed 240074 of world 240000, timeout).
+        if locked is not None and locked.track_id >= 0:
+            size = max(locked.area, self._target_peak_area) if locked.at_edge else locked.area
+            if rank(best) < rank(locked) or best.area <= size * (1.0 + self.s.switch_margin):
+                return locked
         return best
 
     def _slipped_away(self, est: Message | None, now: float) -> bool:
@@ -186,8 +194,11 @@ class Controller:
             # rather than turn to another UGV in view (seed 140028: three UGVs, the near one dropped 1 m short).
             target, switched = None, False
         if target is not None:
+            if target.track_id != self._target_id:
+                self._target_peak_area = 0.0
             self._target_id = target.track_id
             self._target_seen_s = now
+            self._target_peak_area = max(self._target_peak_area, target.area)
         p = coll.probability if isinstance(coll, CollisionRisk) else 0.0
         steer = coll.steering if isinstance(coll, CollisionRisk) else 0.0
         pad_ok = self._pad_streak >= self.s.pad_confirm_frames and isinstance(pad, LandingStatus)

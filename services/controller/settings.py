@@ -51,6 +51,10 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     target: Literal["nearest", "track"] = "nearest"
     target_track_id: Annotated[int, Meta(ge=-1, le=2**31 - 1)] = -1
     switch_margin: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.25  # another UGV must look this much bigger
+    # Tracks at least this confident (HeadingTarget.confidence) rank before the rest, whatever their size: a
+    # near dark box the detector half-believed (~0.6) outgrew the UGV (~0.93) and held the UAV for 45 s (seed
+    # 240051 of world 240000). 0 ranks by placement and size alone, the old rule.
+    target_confidence: Prob = 0.8
     target_lost_s: Seconds = 1.0  # no target for this long → search
     # Target lost while approaching: keep flying forward at the approach speed (× (1 − p_coll)) this long before
     # searching. Near the end of an approach the UGV slips out of the bottom of C1 before C2 sees its pad; slowing

@@ -129,6 +129,7 @@ class HeadingCore:
                     bbox_xyxy_px=(float(box[0]), float(box[1]), float(box[2]), float(box[3])),
                     area=float(min(max(area, 0.0), 1.0)),
                     at_edge=at_edge(box, det.width, det.height),
+                    confidence=float(min(max(track.confidence, 0.0), 1.0)),
                 )
             )
         return Output(out, det.header.valid, det.frame_seq, det.header.stamp_ns, ann_ms)

@@ -88,6 +88,7 @@ class Track:
     kf: BoxKalman
     box: np.ndarray  # the last measured box (features come from measurements, not from the filter)
     score: float
+    confidence: float = 0.0  # EMA of the matched scores (TrackerConfig.confidence_alpha); the first score at start
     hits: int = 1
     missed: int = 0  # frames since the last match
     matched_now: bool = True
@@ -107,6 +108,7 @@ class TrackerConfig:
     low_iou: float = 0.5  # second round, stricter
     max_missed: int = 30  # frames a lost track is kept
     min_hits: int = 2  # matches before a track is reported
+    confidence_alpha: float = 0.3  # weight of each new score in a track's confidence
 
 
 @dataclass
@@ -157,13 +159,15 @@ class Tracker:
             i = det_idx[c]
             t.kf.update(boxes[i])
             t.box, t.score, t.det_index, t.matched_now = boxes[i].copy(), float(scores[i]), i, True
+            a = self.config.confidence_alpha
+            t.confidence = (1.0 - a) * t.confidence + a * t.score
             t.hits += 1
             t.missed = 0
             matched.add(track_idx[r])
         return [k for k in track_idx if k not in matched]
 
     def _start(self, box: np.ndarray, score: float, det_index: int) -> None:
-        t = Track(self.next_id, BoxKalman(box), box.copy(), score, det_index=det_index)
+        t = Track(self.next_id, BoxKalman(box), box.copy(), score, confidence=score, det_index=det_index)
         # The first frame's detections are confirmed at once: there is no earlier frame to agree with.
         if self.frames == 1:
             t.hits = self.config.min_hits
