@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 
 import numpy as np
@@ -75,3 +76,18 @@ def test_open_share_draws_free_frames_with_no_obstacle(world: World) -> None:
         assert row["collision"] == 0 and not world.scene.obstacles
     # Off by default, so datasets made before the option existed come out the same from their seeds.
     assert CollisionTask().open_share == 0.0
+
+
+def test_ugv_below_share_draws_free_frames_with_a_ugv_ahead(world: World) -> None:
+    task = CollisionTask(ugv_below_share=1.0)
+    for i in (1, 3):
+        _, row = task.sample(world, np.random.default_rng([6, i]), i)
+        x, y, z, yaw = world.scene.uav
+        ahead = [
+            math.cos(yaw) * (u.x - x) + math.sin(yaw) * (u.y - y)
+            for u in world.scene.ugvs
+            if abs(-math.sin(yaw) * (u.x - x) + math.cos(yaw) * (u.y - y)) <= task.corridor.half_width_m
+        ]
+        assert row["collision"] == 0 and z > 1.1
+        assert any(task.corridor.near_m < f < task.corridor.far_m + 0.8 for f in ahead)
+    assert CollisionTask().ugv_below_share == 0.0  # off by default: older datasets keep their draws

@@ -112,6 +112,21 @@ def test_align_to_approach_within_threshold_then_speed_follows_dronet() -> None:
     assert cmd.vx_mps == pytest.approx(0.75 * 0.8 * (1 - 0.5 / 10.0))
 
 
+def test_approach_drifts_sideways_by_dronet_steering_times_probability() -> None:
+    sim = Sim(align_deg=1.0, approach_steer_mps=1.0)
+    sim.step(targets=((1, 0.0, 0.01),))
+    cmd = sim.step(targets=((1, 0.0, 0.01),), p=0.4, steer=0.5)
+    assert cmd.state == "approach" and cmd.vy_mps == pytest.approx(1.0 * 0.4 * 0.5)  # left, away from the body
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.4, steer=-0.5).vy_mps == pytest.approx(-0.2)
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.0, steer=0.3).vy_mps == 0.0  # nothing ahead: no drift
+    off = Sim(align_deg=1.0, approach_steer_mps=0.0)
+    off.step(targets=((1, 0.0, 0.01),))
+    assert off.step(targets=((1, 0.0, 0.01),), p=0.4, steer=0.5).vy_mps == 0.0
+    # Aligning, the UAV turns in place: no drift.
+    sim = Sim(align_deg=1.0, approach_steer_mps=1.0)
+    assert sim.step(targets=((1, 20.0, 0.01),), p=0.4, steer=0.5).vy_mps == 0.0
+
+
 def test_approach_speed_is_low_pass_filtered() -> None:
     sim = Sim(speed_alpha=0.3, approach_vx_mps=0.8)
     sim.step(targets=((1, 0.0, 0.01),))

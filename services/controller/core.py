@@ -241,7 +241,7 @@ class Controller:
         if self.state == "search":
             return self._fly(dt, self.s.search_vx_mps, 0.0, 0.0, self.s.search_yaw_rate_radps, "no target", c1)
         if self.state in ("align", "approach"):
-            return self._track(dt, target, p, c1)
+            return self._track(dt, target, p, steer, c1)
         if self.state == "avoid":
             return self._avoid(dt, target, p, steer)
         if self.state == "land":
@@ -305,10 +305,14 @@ class Controller:
         ff = self._bearing_rate + lead * self._bearing_accel
         return self.s.yaw_kp * err + self.s.yaw_ki * self._yaw_i + self.s.yaw_ff * ff
 
-    def _track(self, dt: float, target: HeadingTarget | None, p: float, seq: int) -> Command:
+    def _track(self, dt: float, target: HeadingTarget | None, p: float, steer: float, seq: int) -> Command:
+        # Approaching, drift sideways by DroNet's steering weighted by its probability: a pillar at 0.3-0.4 held
+        # p below the avoid level with steering +0.45 for 2 s, and the UAV, flying straight at the UGV, clipped
+        # it with its side (seed 270184 of world 270000). The yaw still faces the target.
+        vy = self.s.approach_steer_mps * p * steer if self.state == "approach" else 0.0
         if target is None:  # lost (e.g. the UGV slips under C1 at the end of the approach): coast straight on
             vx = (1.0 - p) * self.s.approach_vx_mps if self.state == "approach" else 0.0
-            return self._fly(dt, vx, 0.0, 0.0, 0.0, "target lost", seq)
+            return self._fly(dt, vx, vy, 0.0, 0.0, "target lost", seq)
         err_deg = target.heading_deg
         yaw = self._yaw_towards(dt, target)
         vx = 0.0
@@ -316,7 +320,7 @@ class Controller:
             slow = max(0.0, 1.0 - abs(err_deg) / self.s.heading_slowdown_deg)
             vx = (1.0 - p) * self.s.approach_vx_mps * slow
         why = f"target {target.track_id} at {err_deg:+.2f} deg, p_coll {p:.2f}"
-        cmd = self._fly(dt, vx, 0.0, 0.0, yaw, why, seq)
+        cmd = self._fly(dt, vx, vy, 0.0, yaw, why, seq)
         return Command(
             cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps, cmd.state, cmd.reason, seq, err_deg, target.track_id
         )

@@ -79,6 +79,7 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     align_deg: Deg = 0.5
     realign_deg: Deg = 8.0  # |error| beyond this during approach → align
     approach_vx_mps: Speed = 0.8  # v_max of DroNet's (1 − p_coll)·v_max
+    approach_steer_mps: Speed = 1.0  # sideways speed while approaching: this × p_coll × DroNet's steering (0: off)
     heading_slowdown_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 10.0  # speed × max(0, 1 − |err|/this)
     speed_alpha: Alpha = 0.3
 

@@ -262,6 +262,12 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="collision: share of free frames with no obstacle at all, an open floor (default 0)",
     )
+    p.add_argument(
+        "--ugv-below-share",
+        type=float,
+        default=None,
+        help="collision: share of free frames with a parked UGV straight ahead, below the UAV's path (default 0)",
+    )
     p.add_argument("--force", action="store_true", help="write into a folder that already holds a dataset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -294,6 +300,11 @@ def main(argv: list[str] | None = None) -> int:
             print("--open-share: a share in [0, 1], for --task collision only", file=sys.stderr)
             return 2
         opts["open_share"] = a.open_share
+    if a.ugv_below_share is not None:
+        if a.task != "collision" or not 0.0 <= a.ugv_below_share <= 1.0:
+            print("--ugv-below-share: a share in [0, 1], for --task collision only", file=sys.stderr)
+            return 2
+        opts["ugv_below_share"] = a.ugv_below_share
     summary = generate(out, a.frames, a.seed, cfg, a.task, a.workers, opts, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "task_options")}))
     return 0

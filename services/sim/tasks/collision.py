@@ -10,7 +10,8 @@ labelled: a label the camera cannot support only teaches noise.
 Labels are geometric (pybullet closest points between a collision-only corridor body and every obstacle and UGV),
 so they hold for every obstacle in the scene, not only the one the task placed. Half the frames are drawn to be
 positive (an obstacle or a UGV placed in the corridor) and half negative (obstacles placed just beside, beyond or
-below it: the hard cases; with `open_share`, that share of them an open floor with no obstacle at all), and a frame is kept only when the geometric label matches what was drawn, which keeps
+below it: the hard cases; with `open_share`, that share of them an open floor with no obstacle at all; with
+`ugv_below_share`, that share a parked UGV straight ahead under a UAV flying high enough to pass it), and a frame is kept only when the geometric label matches what was drawn, which keeps
 the classes balanced. A free frame also keeps every body `clear_m` away from the corridor: near misses are
 re-drawn, so the two classes are separated by a dead band instead of meeting at a knife edge. Steering (REP-103, positive = left) points to the free side: away from the lateral centre of
 the nearest blocking body, stronger the nearer it is; 0 when the corridor is free.
@@ -55,11 +56,16 @@ class CollisionTask:
         max_tries: int = 40,
         c1_px: int = 320,
         open_share: float = 0.0,
+        ugv_below_share: float = 0.0,
     ) -> None:
         self.corridor = corridor or Corridor()
         # Free frames drawn with no obstacle anywhere (an open floor, maybe a far UGV). 0 keeps the original
         # datasets' draws; DroNet trained without them raised alarms over a bare floor (closed-loop seed 130106).
         self.open_share = open_share
+        # Free frames drawn as a parked UGV straight ahead with the UAV high enough to pass over it. DroNet trained
+        # without them took the target UGV itself for an obstacle at 2.5 m and held the UAV in avoid until the
+        # trial ran out (closed-loop seed 240155). 0 keeps the older datasets' draws.
+        self.ugv_below_share = ugv_below_share
         self.c1_px = c1_px
         self.uav_z = uav_z
         self.max_tries = max_tries
@@ -154,6 +160,13 @@ class CollisionTask:
                 ugvs.append(Trajectory(kind="parked", x=ox, y=oy, yaw=float(rng.uniform(-math.pi, math.pi)), speed=0.0))
             else:
                 obstacles.append(self._obstacle(rng, ox, oy, tall))
+        elif self.ugv_below_share > 0 and rng.random() < self.ugv_below_share:
+            z = float(rng.uniform(max(self.uav_z[0], HUSKY_TOP_M + c.below_m + c.clear_m + 0.1), self.uav_z[1]))
+            fwd = float(rng.uniform(c.near_m + 0.2, c.far_m + 0.5))
+            w = min(c.half_width_m, k * max(fwd - mx, 0.0))
+            ux, uy = at(fwd + 0.2, float(rng.uniform(-w, w)))
+            ugvs.append(Trajectory(kind="parked", x=ux, y=uy, yaw=float(rng.uniform(-math.pi, math.pi)), speed=0.0))
+            ugvs = ugvs[-1:] + ugvs[:-1]  # first, so the scene's UGV cap never drops it
         elif self.open_share > 0 and rng.random() < self.open_share:
             obstacles = []
         else:
