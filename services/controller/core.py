@@ -140,7 +140,7 @@ class Controller:
 
         best = max(est.targets, key=lambda t: (*rank(t), t.area))
         locked = next((t for t in est.targets if self._target_id is not None and t.track_id == self._target_id), None)
-        # Keep the current target (it may be slipping under C1) unless another, no worse placed, looks
+        # Keep the current target (it may be slipping under C1) unless another, ranked no lower, looks
         # switch_margin bigger. A locked box cut by the frame edge understates its UGV, so it is measured by the
         # largest box it had while locked: near the end of an approach the UGV slips out of the bottom of C1 and
         # its box shrinks, and a second UGV further off overtook it and drew the UAV away 1.3 m short of the pad
