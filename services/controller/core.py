@@ -381,16 +381,8 @@ class Controller:
         # UGV's speed, so it goes on learning the UGV's velocity while the UAV chases. "limit" also stops
         # integrating while the output is saturated; it learned the velocity too slowly for the blind final
         # descent (PadNet in the loop, 100 trials: one touchdown 0.27 m off centre, none with "clamp").
-        ki = self.s.centre_ki
-        if self.s.centre_windup == "limit":
-            ix = self._integrate(ix, fwd, dt, self.s.max_vx_mps)
-            iy = self._integrate(iy, left, dt, self.s.max_vy_mps)
-        elif self.s.centre_windup == "clamp" and ki > 0.0:
-            ix = _clamp(ix + fwd * dt, self.s.max_vx_mps / ki)
-            iy = _clamp(iy + left * dt, self.s.max_vy_mps / ki)
-        else:
-            ix = _clamp(ix + fwd * dt, 2.0)
-            iy = _clamp(iy + left * dt, 2.0)
+        ix = self._integrate(ix, fwd, dt, self.s.max_vx_mps)
+        iy = self._integrate(iy, left, dt, self.s.max_vy_mps)
         self._integral = (ix, iy)
         vx = self.s.centre_kp * fwd + self.s.centre_ki * ix
         vy = self.s.centre_kp * left + self.s.centre_ki * iy
@@ -399,12 +391,16 @@ class Controller:
         return vx, vy
 
     def _integrate(self, i: float, err: float, dt: float, limit: float) -> float:
-        ki = self.s.centre_ki
-        if ki <= 0.0:
+        """One axis of the centring integral, under `centre_windup`; `limit` is that axis's speed limit."""
+        ki, mode = self.s.centre_ki, self.s.centre_windup
+        if mode == "none" or (mode == "clamp" and ki <= 0.0):
+            return _clamp(i + err * dt, 2.0)
+        if ki <= 0.0:  # "limit" with no integral gain: nothing to integrate
             return i
-        out = self.s.centre_kp * err + ki * i
-        if abs(out) >= limit and out * err > 0.0:
-            return i
+        if mode == "limit":
+            out = self.s.centre_kp * err + ki * i
+            if abs(out) >= limit and out * err > 0.0:
+                return i
         return _clamp(i + err * dt, limit / ki)
 
     # --- outputs

@@ -98,14 +98,12 @@ def run_eval(
     det = Detector(weights, backend=backend, threads=threads, imgsz=imgsz, conf=0.001, iou=0.6, max_det=100)
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
-    all_flagged = True  # every image's dataset has the sim's flags
     for p in paths:
         img = read_gray(p)
         h, w = img.shape
         lab = read_labels(p)
         gts.append(np.c_[lab[:, 0], xywhn_to_xyxy(lab[:, 1:], w, h)])
         flags = flagged(p, gts[-1][:, 1:5])
-        all_flagged = all_flagged and flags is not None
         if flags is not None:
             ignore.append(flags)
         t0 = time.perf_counter()
@@ -115,7 +113,7 @@ def run_eval(
     # The same predictions with the UGVs the sim flags (under half visible, or cut off by the border) counted
     # neither way: where the remaining misses are, and the figure comparable to a benchmark that leaves those out.
     unflagged: dict[str, Any] = {}
-    if all_flagged:
+    if len(ignore) == len(gts):  # every image's dataset has the sim's flags
         u = evaluate(preds, gts, ignore=ignore)
         unflagged = {
             "map50_unflagged": round(u.map50, 4),

@@ -165,8 +165,8 @@ class CollisionTask:
             fwd = float(rng.uniform(c.near_m + 0.2, c.far_m + 0.5))
             w = min(c.half_width_m, k * max(fwd - mx, 0.0))
             ux, uy = at(fwd + 0.2, float(rng.uniform(-w, w)))
-            ugvs.append(Trajectory(kind="parked", x=ux, y=uy, yaw=float(rng.uniform(-math.pi, math.pi)), speed=0.0))
-            ugvs = ugvs[-1:] + ugvs[:-1]  # first, so the scene's UGV cap never drops it
+            # First, so the scene's UGV cap never drops it.
+            ugvs.insert(0, Trajectory(kind="parked", x=ux, y=uy, yaw=float(rng.uniform(-math.pi, math.pi)), speed=0.0))
         elif self.open_share > 0 and rng.random() < self.open_share:
             obstacles = []
         else:
