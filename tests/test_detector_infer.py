@@ -25,7 +25,8 @@ def tiny_weights(tmp_path: Path) -> tuple[Path, Path]:
 
 def test_onnx_matches_pytorch(tiny_weights: tuple[Path, Path]) -> None:
     ckpt, onnx_path = tiny_weights
-    t, o = Detector(ckpt, backend="torch"), Detector(onnx_path, backend="onnx", threads=1)
+    # The first pass alone: the second (refine.py) is backend-independent and tested on its own.
+    t, o = Detector(ckpt, backend="torch", refine=None), Detector(onnx_path, backend="onnx", threads=1, refine=None)
     assert o.imgsz == t.imgsz == 64 and o.names == ("ugv",)
     x = np.random.default_rng(0).random((3, 1, 64, 64), dtype=np.float32)  # batch of 3: the axis is dynamic
     a, b = t.forward(x), o.forward(x)
@@ -50,7 +51,7 @@ def test_sleeping_worker_threads_give_the_same_boxes(tiny_weights: tuple[Path, P
 
 
 def test_boxes_come_back_in_source_pixels(tiny_weights: tuple[Path, Path]) -> None:
-    det = Detector(tiny_weights[1], backend="onnx", threads=1)
+    det = Detector(tiny_weights[1], backend="onnx", threads=1, refine=None)
     # A 200x100 frame letterboxes to 64x32 + 16 px of padding on top: a box at input (10, 26)-(30, 36)
     # is source (31.25, 31.25)-(93.75, 62.5).
     raw = np.zeros((1, 1, 6), np.float32)

@@ -1,5 +1,7 @@
 """`uavugv bench detector`: milliseconds per 640x640 source frame — letterbox, network, NMS, boxes back in
-source pixels — for eager PyTorch and ONNX Runtime (CPU, 2 threads) at input sizes 320/416/640.
+source pixels — for eager PyTorch and ONNX Runtime (CPU, 2 threads) at input sizes 320/416/640, and ONNX Runtime
+with the second pass on crops (`onnxruntime+refine`, what the service runs; its cost grows with the boxes found,
+so `boxes` says how many the frame gave: `--data DIR` takes a real frame with UGVs in it).
 
 The shipped checkpoint is re-exported at each size, so every figure is the same network.
 """
@@ -36,7 +38,7 @@ def _frame(data: str | None) -> np.ndarray:
 
 def _time(fn: Any, frame: np.ndarray, n: int, warmup: int) -> dict[str, float]:
     for _ in range(warmup):
-        fn([frame])
+        boxes = len(fn([frame])[0])
     ts, cpu = [], []
     for _ in range(n):
         t0, c0 = time.perf_counter(), time.process_time()
@@ -50,6 +52,7 @@ def _time(fn: Any, frame: np.ndarray, n: int, warmup: int) -> dict[str, float]:
         "mean_ms": round(float(np.mean(ts)), 2),
         "cpu_ms_p50": round(float(np.percentile(cpu, 50)), 2),
         "n": n,
+        "boxes": boxes,
     }
 
 
@@ -59,6 +62,7 @@ def run_bench(
     import torch
 
     from services.detector.infer import DEFAULT_CKPT, Detector, export_onnx, load_checkpoint
+    from services.detector.refine import RefineConfig
 
     torch.set_num_threads(threads)
     ckpt = weights or str(DEFAULT_CKPT)
@@ -71,17 +75,19 @@ def run_bench(
         "cpu": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
         "loadavg_start": round(os.getloadavg()[0], 2),
-        "results": {b: {} for b in backends},
+        "results": {b: {} for b in backends + (["onnxruntime+refine"] if "onnxruntime" in backends else [])},
     }
     with tempfile.TemporaryDirectory() as tmp:
         for s in sizes:
             if "pytorch" in backends:
-                det = Detector(ckpt, backend="torch", threads=threads, imgsz=s)
+                det = Detector(ckpt, backend="torch", threads=threads, imgsz=s, refine=None)
                 out["results"]["pytorch"][str(s)] = _time(det, frame, max(n // 3, 10), 3)
             if "onnxruntime" in backends:
                 path = export_onnx(model, s, Path(tmp) / f"det{s}.onnx")
-                det = Detector(path, backend="onnx", threads=threads, imgsz=s)
+                det = Detector(path, backend="onnx", threads=threads, imgsz=s, refine=None)
                 out["results"]["onnxruntime"][str(s)] = _time(det, frame, n, 10)
+                det.refine = RefineConfig()
+                out["results"]["onnxruntime+refine"][str(s)] = _time(det, frame, n, 10)
     out["loadavg_end"] = round(os.getloadavg()[0], 2)
     return out
 

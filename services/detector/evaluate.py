@@ -23,6 +23,7 @@ from torch import nn
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
 from services.detector.metrics import DetectionMetrics, box_iou, evaluate
+from services.detector.refine import DEFAULT_REFINE, RefineConfig
 
 
 def validate(
@@ -90,12 +91,21 @@ def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
 
 
 def run_eval(
-    data: str, weights: str | None, split: str, imgsz: int | None, backend: str, threads: int, limit: int | None = None
+    data: str,
+    weights: str | None,
+    split: str,
+    imgsz: int | None,
+    backend: str,
+    threads: int,
+    limit: int | None = None,
+    refine: RefineConfig | None = DEFAULT_REFINE,
 ) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
         raise FileNotFoundError(f"no images for split {split!r} under {data}/images")
-    det = Detector(weights, backend=backend, threads=threads, imgsz=imgsz, conf=0.001, iou=0.6, max_det=100)
+    det = Detector(
+        weights, backend=backend, threads=threads, imgsz=imgsz, conf=0.001, iou=0.6, max_det=100, refine=refine
+    )
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
     for p in paths:
@@ -132,6 +142,7 @@ def run_eval(
         "ms_per_image": round(float(np.mean(times)), 2),
         "ms_p50": round(float(np.median(times)), 2),
         "imgsz": det.imgsz,
+        "refine": refine is not None,
         "backend": det.backend,
         "threads": threads,
         "weights": str(det.weights),
@@ -149,13 +160,21 @@ def main(argv: list[str]) -> int:
     p.add_argument("--backend", default="auto", choices=["auto", "onnx", "torch"])
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--limit", type=int, default=None, help="only the first N images")
+    p.add_argument(
+        "--refine",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="second pass on a full-resolution crop around each box with score >= --refine-conf (default: on)",
+    )
+    p.add_argument("--refine-conf", type=float, default=RefineConfig.conf)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     if a.backend == "torch":
         import torch
 
         torch.set_num_threads(a.threads)
-    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit)
+    cfg = RefineConfig(conf=a.refine_conf) if a.refine else None
+    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg)
     if a.json:
         print(json.dumps(res))
     else:

@@ -19,6 +19,7 @@ import torch
 from services.common.checkpoint import load_checkpoint as common_load
 from services.detector.data import letterbox
 from services.detector.model import YOLO, ModelConfig
+from services.detector.refine import DEFAULT_REFINE, RefineConfig, refine
 
 log = logging.getLogger(__name__)
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -107,7 +108,8 @@ def nms_postprocess(
 
 
 class Detector:
-    """Grayscale frames in, boxes in source pixels out. `backend`: auto (ONNX when the file exists), onnx, torch."""
+    """Grayscale frames in, boxes in source pixels out. `backend`: auto (ONNX when the file exists), onnx, torch.
+    `refine`: a second pass on a full-resolution crop around each confident box (refine.py); None turns it off."""
 
     def __init__(
         self,
@@ -119,8 +121,10 @@ class Detector:
         iou: float = 0.45,
         max_det: int = 300,
         spin_wait: bool = True,
+        refine: RefineConfig | None = DEFAULT_REFINE,
     ) -> None:
         self.conf, self.iou, self.max_det = conf, iou, max_det
+        self.refine = refine  # the second pass on full-resolution crops (refine.py); None: first pass only
         self.spin_wait = spin_wait
         weights = Path(weights) if weights else None
         if backend == "auto":
@@ -180,6 +184,7 @@ class Detector:
         """Detect in a list of grayscale (H, W) uint8 frames -> per frame (n, 6) x1 y1 x2 y2 score class, px."""
         if not imgs:
             return []
+        imgs = [cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if im.ndim == 3 else im for im in imgs]
         batch, geo = self.preprocess(imgs)
         dets = nms_postprocess(self.forward(batch), self.conf, self.iou, self.max_det)
         out = []
@@ -188,4 +193,10 @@ class Detector:
             d[:, [0, 2]] = ((d[:, [0, 2]] - px) / r).clip(0, img.shape[1])
             d[:, [1, 3]] = ((d[:, [1, 3]] - py) / r).clip(0, img.shape[0])
             out.append(d)
+        if self.refine is not None:
+            out = refine(imgs, out, self._crop_boxes, self.refine)
         return out
+
+    def _crop_boxes(self, batch: np.ndarray) -> list[np.ndarray]:
+        # A crop holds one UGV and maybe a neighbour's edge: a low threshold so a faint view still counts.
+        return nms_postprocess(self.forward(batch), 0.05, 0.6, 20)

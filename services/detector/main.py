@@ -18,6 +18,7 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
     """The detector, or None with the reason: the service then publishes valid=False Detections."""
     try:
         from services.detector.infer import Detector
+        from services.detector.refine import RefineConfig
 
         det = Detector(
             s.weights or None,
@@ -27,6 +28,7 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
             conf=s.conf,
             iou=s.iou,
             spin_wait=s.spin_wait,
+            refine=RefineConfig(conf=s.refine_conf) if s.refine else None,
         )
         if det.backend == "torch":
             import torch
