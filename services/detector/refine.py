@@ -1,5 +1,5 @@
-"""Second pass: each confident first-pass box is measured again on a full-resolution crop around it, and on that
-crop mirrored, and the box becomes the mean of the three measurements.
+"""Second pass: each confident, small or mid-sized first-pass box is measured again on a full-resolution crop
+around it, and on that crop mirrored, and the box becomes the mean of the three measurements.
 
 Why: at the 320 input a 640-pixel frame is halved, and small, far UGVs lose box precision (mAP@0.5:0.95). The
 crop sees the UGV at up to 4x the first pass's scale; averaging three noisy measurements of the same box (the
@@ -28,6 +28,11 @@ class RefineConfig:
     size: int = 96  # the crop's network input (a multiple of 32; 128 scored the same at 1.8x the cost)
     match_iou: float = 0.5  # a crop box counts as the same UGV at this IoU with the first-pass box
     max_boxes: int = 16  # at most this many boxes per frame (the most confident) are refined
+    # Only boxes whose longer side is at most this many source pixels (0: any size). 137 = 2 x 96 / 1.4: beyond
+    # it the crop sees the UGV less sharply than the 320 first pass sees a 640 frame, and refining the near, big
+    # boxes cost heading accuracy at close range (heading eval, seed 24: MAE 0.139 -> 0.148 refining every box,
+    # 0.136 up to 137 px) for +0.006 mAP@0.5:0.95.
+    max_side: float = 137.0
 
 
 def crop_windows(boxes: np.ndarray, shape: tuple[int, int], scale: float, min_side: int) -> np.ndarray:
@@ -61,7 +66,10 @@ def refine(imgs: list[np.ndarray], dets: list[np.ndarray], forward: Forward, cfg
     jobs: list[tuple[int, int, np.ndarray]] = []  # (frame, box index, window)
     crops = []
     for f, (img, d) in enumerate(zip(imgs, dets, strict=True)):
-        sel = np.flatnonzero(d[:, 4] >= cfg.conf)[: cfg.max_boxes]
+        ok = d[:, 4] >= cfg.conf
+        if cfg.max_side > 0:
+            ok &= np.maximum(d[:, 2] - d[:, 0], d[:, 3] - d[:, 1]) <= cfg.max_side
+        sel = np.flatnonzero(ok)[: cfg.max_boxes]
         if not len(sel):
             continue
         for scale in cfg.scales:

@@ -29,7 +29,7 @@ def detect_images(data_dir: str | Path, images: list[str], weights: str | None) 
     from services.detector.infer import Detector  # offline tool only: see the module docstring
 
     det = Detector(weights)
-    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{det.weights}|{len(images)}".encode()).hexdigest()[:16]
+    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{det.weights}|{det.refine}|{len(images)}".encode()).hexdigest()[:16]
     cache = CACHE / f"{key}.json"
     if cache.exists():
         return dict(json.loads(cache.read_text()))
