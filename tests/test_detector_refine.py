@@ -50,8 +50,11 @@ def test_low_scores_and_unmatched_crops_pass_through() -> None:
     np.testing.assert_array_equal(refine([FRAME], [faint], dark_box_forward, RefineConfig())[0], faint)
     far = np.array([[10.0, 150.0, 30.0, 170.0, 0.9, 0.0]], np.float32)  # nothing dark in its window
     np.testing.assert_array_equal(refine([FRAME], [far], dark_box_forward, RefineConfig())[0], far)
-    big = np.array([[20.0, 20.0, 180.0, 180.0, 0.9, 0.0]], np.float32)  # longer side over max_side
-    np.testing.assert_array_equal(refine([FRAME], [big], dark_box_forward, RefineConfig(max_side=137))[0], big)
+    # A box the crop would see less sharply than the first pass: at gain 1, over 96 / 1.4 = 68.6 px.
+    big = np.array([[100.0, 60.0, 170.0, 80.0, 0.9, 0.0]], np.float32)  # IoU 0.57 with the block
+    np.testing.assert_array_equal(refine([FRAME], [big], dark_box_forward, RefineConfig())[0], big)
+    # At the first pass's gain of 0.5 (a 640 frame at 320 input) the same box is refined.
+    assert not np.array_equal(refine([FRAME], [big], dark_box_forward, RefineConfig(), [0.5])[0], big)
     none = np.zeros((0, 6), np.float32)
     assert refine([FRAME], [none], dark_box_forward, RefineConfig())[0].shape == (0, 6)
 

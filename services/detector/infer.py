@@ -194,7 +194,7 @@ class Detector:
             d[:, [1, 3]] = ((d[:, [1, 3]] - py) / r).clip(0, img.shape[0])
             out.append(d)
         if self.refine is not None:
-            out = refine(imgs, out, self._crop_boxes, self.refine)
+            out = refine(imgs, out, self._crop_boxes, self.refine, [g[0] for g in geo])
         return out
 
     def _crop_boxes(self, batch: np.ndarray) -> list[np.ndarray]:

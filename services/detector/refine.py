@@ -28,11 +28,11 @@ class RefineConfig:
     size: int = 96  # the crop's network input (a multiple of 32; 128 scored the same at 1.8x the cost)
     match_iou: float = 0.5  # a crop box counts as the same UGV at this IoU with the first-pass box
     max_boxes: int = 16  # at most this many boxes per frame (the most confident) are refined
-    # Only boxes whose longer side is at most this many source pixels (0: any size). 137 = 2 x 96 / 1.4: beyond
-    # it the crop sees the UGV less sharply than the 320 first pass sees a 640 frame, and refining the near, big
-    # boxes cost heading accuracy at close range (heading eval, seed 24: MAE 0.139 -> 0.148 refining every box,
-    # 0.136 up to 137 px) for +0.006 mAP@0.5:0.95.
-    max_side: float = 137.0
+    # Only boxes the crop sees at least as sharply as the first pass did (longer side <= size / (scale x the
+    # first pass's gain): 137 px in a 640 frame at 320 input, 68 px in a 320 frame). Refining the near, big boxes
+    # too cost heading accuracy at close range (heading eval, detector boxes, seed 24: MAE 0.1393 unrefined,
+    # 0.1484 refining every box, 0.1356 with this rule) for +0.006 mAP@0.5:0.95. False: any size.
+    sharper_only: bool = True
 
 
 def crop_windows(boxes: np.ndarray, shape: tuple[int, int], scale: float, min_side: int) -> np.ndarray:
@@ -60,15 +60,23 @@ def _best_match(box: np.ndarray, cand: np.ndarray, min_iou: float) -> np.ndarray
     return cand[b, :4] if iou[b] >= min_iou else None
 
 
-def refine(imgs: list[np.ndarray], dets: list[np.ndarray], forward: Forward, cfg: RefineConfig) -> list[np.ndarray]:
-    """Refine per-frame (n, 6) source-pixel boxes (sorted by score, as NMS leaves them) of grayscale frames.
-    All crops of all frames and their mirrors go through the network as one batch."""
+def refine(
+    imgs: list[np.ndarray],
+    dets: list[np.ndarray],
+    forward: Forward,
+    cfg: RefineConfig,
+    gains: list[float] | None = None,
+) -> list[np.ndarray]:
+    """Refine per-frame (n, 6) source-pixel boxes (sorted by score, as NMS leaves them) of grayscale frames;
+    `gains`: each frame's first-pass scale (network input px per source px; 1.0 when not given). All crops of
+    all frames and their mirrors go through the network as one batch."""
     jobs: list[tuple[int, int, np.ndarray]] = []  # (frame, box index, window)
     crops = []
     for f, (img, d) in enumerate(zip(imgs, dets, strict=True)):
         ok = d[:, 4] >= cfg.conf
-        if cfg.max_side > 0:
-            ok &= np.maximum(d[:, 2] - d[:, 0], d[:, 3] - d[:, 1]) <= cfg.max_side
+        if cfg.sharper_only:
+            gain = gains[f] if gains is not None else 1.0
+            ok &= np.maximum(d[:, 2] - d[:, 0], d[:, 3] - d[:, 1]) <= cfg.size / (min(cfg.scales) * gain)
         sel = np.flatnonzero(ok)[: cfg.max_boxes]
         if not len(sel):
             continue
