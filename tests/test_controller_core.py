@@ -175,6 +175,26 @@ def test_avoid_when_collision_likely_then_resume() -> None:
     assert sim.run(10, targets=((1, 0.0, 0.01),), p=0.1).state in ("align", "approach")
 
 
+def test_near_the_target_an_alarm_slows_the_approach_but_does_not_stop_it() -> None:
+    # Once the locked UGV's box has been near_target_area big, p_coll is taken for that UGV: no avoid, and the
+    # forward speed never drops below near_min_vx_mps, also while coasting with the UGV under C1.
+    sim = Sim(near_target_area=0.1, near_min_vx_mps=0.3, speed_alpha=1.0, approach_vx_mps=0.8)
+    sim.run(3, targets=((1, 0.0, 0.05),))
+    assert sim.step(targets=((1, 0.0, 0.05),), p=0.9).state == "avoid"  # still far: avoid as before
+    sim = Sim(near_target_area=0.1, near_min_vx_mps=0.3, speed_alpha=1.0, approach_vx_mps=0.8)
+    sim.run(3, targets=((1, 0.0, 0.12),))
+    sim.step(targets=((1, 0.0, 0.08, True),))  # cut by the bottom edge: the box shrinks, the peak stays
+    cmd = sim.step(targets=((1, 0.0, 0.08, True),), p=0.95)
+    assert cmd.state == "approach" and cmd.vx_mps == pytest.approx(0.3)
+    assert sim.step(targets=((1, 0.0, 0.08, True),), p=0.5).vx_mps == pytest.approx(0.4)  # (1 - p) x 0.8 is more
+    cmd = sim.step(p=0.95)  # the UGV under C1: coast on
+    assert cmd.reason == "target lost" and cmd.vx_mps == pytest.approx(0.3)
+    # A different UGV starts afresh: its box has not been big yet (taken once the coast is over).
+    cmd = sim.run(int(3.0 / DT), targets=((2, 0.0, 0.02),))
+    assert cmd.state == "approach" and cmd.target_id == 2
+    assert sim.step(targets=((2, 0.0, 0.02),), p=0.95).state == "avoid"
+
+
 def test_avoid_times_out_to_abort_then_search() -> None:
     sim = Sim(avoid_timeout_s=0.5, abort_climb_s=0.5, abort_climb_mps=0.3)
     sim.run(3, targets=((1, 0.0, 0.01),))

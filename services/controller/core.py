@@ -151,6 +151,14 @@ class Controller:
                 return locked
         return best
 
+    def _near_target(self) -> bool:
+        """The locked target has come close (near_target_area): from here on DroNet mostly sees that UGV."""
+        return self._target_id is not None and self._target_peak_area >= self.s.near_target_area
+
+    def _approach_vx(self, p: float, slow: float) -> float:
+        vx = (1.0 - p) * self.s.approach_vx_mps * slow
+        return max(vx, self.s.near_min_vx_mps * slow) if self._near_target() else vx
+
     def _slipped_away(self, est: Message | None, now: float) -> bool:
         """The locked target is missing from the estimate, last seen within coast_s."""
         ids = {t.track_id for t in est.targets} if isinstance(est, HeadingEstimate) else set()
@@ -214,7 +222,7 @@ class Controller:
             self._enter(now, "search")
         elif self.state == "align" and target is not None and abs(target.heading_deg) <= self.s.align_deg:
             self._enter(now, "approach")
-        elif self.state == "approach" and p >= self.s.avoid_enter_prob:
+        elif self.state == "approach" and p >= self.s.avoid_enter_prob and not self._near_target():
             self._enter(now, "avoid")
         elif (
             self.state == "approach"
@@ -311,14 +319,14 @@ class Controller:
         # it with its side (seed 270184 of world 270000). The yaw still faces the target.
         vy = self.s.approach_steer_mps * p * steer if self.state == "approach" else 0.0
         if target is None:  # lost (e.g. the UGV slips under C1 at the end of the approach): coast straight on
-            vx = (1.0 - p) * self.s.approach_vx_mps if self.state == "approach" else 0.0
+            vx = self._approach_vx(p, 1.0) if self.state == "approach" else 0.0
             return self._fly(dt, vx, vy, 0.0, 0.0, "target lost", seq)
         err_deg = target.heading_deg
         yaw = self._yaw_towards(dt, target)
         vx = 0.0
         if self.state == "approach":
             slow = max(0.0, 1.0 - abs(err_deg) / self.s.heading_slowdown_deg)
-            vx = (1.0 - p) * self.s.approach_vx_mps * slow
+            vx = self._approach_vx(p, slow)
         why = f"target {target.track_id} at {err_deg:+.2f} deg, p_coll {p:.2f}"
         cmd = self._fly(dt, vx, vy, 0.0, yaw, why, seq)
         return Command(

@@ -82,6 +82,15 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     approach_steer_mps: Speed = 1.0  # sideways speed while approaching: this × p_coll × DroNet's steering (0: off)
     heading_slowdown_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 10.0  # speed × max(0, 1 − |err|/this)
     speed_alpha: Alpha = 0.3
+    # Near the end of an approach the UGV fills the bottom of C1, and DroNet reads it (and, once an alarm is up,
+    # the bare floor around it) as an obstacle: the UAV stopped 1.2 m short and sat in avoid until the UGV drove
+    # off (seed 300083 of world 300000). Once the locked target's box has been this big (normalised area; 0.10 is
+    # about 2 m away), the approach does not enter avoid and keeps at least near_min_vx_mps: the UAV passes over
+    # the UGV, which the sim keeps out of obstacles' way, and C2 takes over. 1.0 turns the rule off. The floor
+    # must outrun a UGV driving away (the sim's are up to 0.4 m/s): at 0.3 the gap to 300083's grew 1.2 -> 1.9 m,
+    # at 0.5 it landed at 38 s.
+    near_target_area: Prob = 0.10
+    near_min_vx_mps: Speed = 0.5
 
     # Avoid: evasive side-step and yaw towards the free side (DroNet's steering) while p_coll is high.
     avoid_enter_prob: Prob = 0.7
