@@ -91,6 +91,23 @@ def test_search_scans_without_a_target() -> None:
     assert cmd.vx_mps == 0.0 and cmd.vz_mps == 0.0
 
 
+def test_search_moves_to_look_elsewhere_after_a_turn_unless_blocked() -> None:
+    # After search_move_after_s: a straight leg (yaw held, forward at search_vx_mps x (1 - p_coll), none at the
+    # avoid level) of search_leg_s, then a full scan, then another leg.
+    sim = Sim(search_yaw_rate_radps=1.0, search_move_after_s=1.0, search_leg_s=1.0, search_vx_mps=0.3, speed_alpha=1.0)
+    assert sim.run(int(0.9 / DT)).vx_mps == 0.0
+    cmd = sim.run(int(0.2 / DT), p=0.5)
+    assert cmd.state == "search" and cmd.vx_mps == pytest.approx(0.15) and cmd.yaw_rate_radps == 0.0
+    assert sim.step(p=0.8).vx_mps == 0.0  # blocked: no forward speed
+    cmd = sim.run(int(1.0 / DT))  # the leg is over: scanning again, in place
+    assert cmd.vx_mps == 0.0 and cmd.yaw_rate_radps == pytest.approx(1.0)
+    cmd = sim.run(int(2 * math.pi / DT))  # one turn later, the next leg
+    assert cmd.vx_mps == pytest.approx(0.3) and cmd.yaw_rate_radps == 0.0
+    sim = Sim(search_move_after_s=0.0, search_leg_s=0.0, search_vx_mps=0.3, speed_alpha=1.0)
+    cmd = sim.step()  # a drift while scanning from the start
+    assert cmd.vx_mps == pytest.approx(0.3) and cmd.yaw_rate_radps == pytest.approx(0.5)
+
+
 def test_search_to_align_turns_towards_the_target() -> None:
     sim = Sim(yaw_kp=2.0, yaw_ki=0.0, yaw_ff=0.0)
     sim.run(3)

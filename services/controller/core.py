@@ -247,7 +247,7 @@ class Controller:
 
         c1 = max(self._seq("heading"), self._seq("collision"))
         if self.state == "search":
-            return self._fly(dt, self.s.search_vx_mps, 0.0, 0.0, self.s.search_yaw_rate_radps, "no target", c1)
+            return self._search(dt, now - self._entered_s, p, c1)
         if self.state in ("align", "approach"):
             return self._track(dt, target, p, steer, c1)
         if self.state == "avoid":
@@ -255,6 +255,21 @@ class Controller:
         if self.state == "land":
             return self._land(now, dt, pad if isinstance(pad, LandingStatus) else None, p, steer)
         return self._fly(dt, 0.0, 0.0, self.s.abort_climb_mps, 0.0, "climbing clear", c1)  # abort
+
+    def _search(self, dt: float, in_state: float, p: float, seq: int) -> Command:
+        """Scan in place; after search_move_after_s, straight legs forward between full scans (see settings)."""
+        s = self.s
+        yaw, vx, why = s.search_yaw_rate_radps, 0.0, "no target"
+        if in_state >= s.search_move_after_s:
+            turn = 2.0 * math.pi / abs(s.search_yaw_rate_radps) if s.search_yaw_rate_radps else 0.0
+            cycle = s.search_leg_s + turn
+            on_leg = s.search_leg_s > 0.0 and (in_state - s.search_move_after_s) % cycle < s.search_leg_s
+            if on_leg or s.search_leg_s == 0.0:
+                vx = (1.0 - p) * s.search_vx_mps if p < s.avoid_enter_prob else 0.0
+                why = "no target, moving to look elsewhere"
+            if on_leg:
+                yaw = 0.0
+        return self._fly(dt, vx, 0.0, 0.0, yaw, why, seq)
 
     def _avoid(self, dt: float, target: HeadingTarget | None, p: float, steer: float) -> Command:
         """Side-step towards the free side with no forward speed; keep facing the target when it is in view (so

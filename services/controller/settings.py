@@ -61,9 +61,16 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # or turning there let a UGV driving away open the gap again (closed-loop timeouts with the detector in the loop).
     coast_s: Seconds = 2.0
 
-    # Search: a slow yaw scan, optionally drifting forward along a default path.
+    # Search: a slow yaw scan in place. After search_move_after_s without a target the UAV moves to look from
+    # elsewhere: a straight leg of search_leg_s forward at search_vx_mps x (1 - p_coll) (none at the avoid level)
+    # with the yaw held, then a full scan again, and so on. A UGV driving round a box 5 m off stayed behind it at
+    # every pass of a scan in place (seed 310145 of world 310000, 45 s unseen). Forward is where C1 looks, so the
+    # leg never goes where the camera has not. search_leg_s 0 with search_move_after_s 0: drift forward while
+    # scanning from the start (a circle, radius vx / yaw rate).
     search_yaw_rate_radps: Annotated[float, Meta(ge=-5.0, le=5.0)] = 0.5  # a turn in 12.6 s
-    search_vx_mps: Speed = 0.0
+    search_vx_mps: Speed = 0.3
+    search_move_after_s: Seconds = 12.6  # one full turn at the default rate
+    search_leg_s: Seconds = 4.0
 
     # Align and approach: yaw-rate P control on the predicted heading.
     yaw_kp: Gain = 1.0  # rad/s per rad of heading error (higher oscillates with a 0.25 s yaw lag at 10 Hz)
@@ -84,12 +91,14 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     speed_alpha: Alpha = 0.3
     # Near the end of an approach the UGV fills the bottom of C1, and DroNet reads it (and, once an alarm is up,
     # the bare floor around it) as an obstacle: the UAV stopped 1.2 m short and sat in avoid until the UGV drove
-    # off (seed 300083 of world 300000). Once the locked target's box has been this big (normalised area; 0.10 is
-    # about 2 m away), the approach does not enter avoid and keeps at least near_min_vx_mps: the UAV passes over
+    # off (seed 300083 of world 300000). DroNet was trained to flag a UGV in its corridor (0.7-2.6 m ahead) as
+    # an obstacle, and fired on the target at 2.6-3 m (seed 310173 of world 310000: avoid <-> approach for 15 s).
+    # Once the locked target's box has been this big (normalised area; 0.05 is about 3 m away in C1), the
+    # approach does not enter avoid and keeps at least near_min_vx_mps: the UAV passes over
     # the UGV, which the sim keeps out of obstacles' way, and C2 takes over. 1.0 turns the rule off. The floor
     # must outrun a UGV driving away (the sim's are up to 0.4 m/s): at 0.3 the gap to 300083's grew 1.2 -> 1.9 m,
     # at 0.5 it landed at 38 s.
-    near_target_area: Prob = 0.10
+    near_target_area: Prob = 0.05
     near_min_vx_mps: Speed = 0.5
 
     # Avoid: evasive side-step and yaw towards the free side (DroNet's steering) while p_coll is high.

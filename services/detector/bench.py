@@ -23,11 +23,12 @@ import numpy as np
 
 def _frame(data: str | None) -> np.ndarray:
     if data:
-        from services.detector.data import list_split, read_gray
+        from services.detector.data import list_split, read_gray, read_labels
 
-        paths = list_split(data, "all")
+        # The busiest of the first 100 frames: the second pass costs per box, so time it where there is work.
+        paths = list_split(data, "all")[:100]
         if paths:
-            return read_gray(paths[0])
+            return read_gray(max(paths, key=lambda p: len(read_labels(p))))
     import cv2
 
     rng = np.random.default_rng(0)
