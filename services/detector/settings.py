@@ -20,8 +20,10 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
     iou: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.45
     # The second pass on a full-resolution crop around each box at least refine_conf confident (refine.py): on
-    # unseen seeds +0.03 mAP@0.5:0.95 for about half the first pass's time again with three UGVs in view.
-    refine: bool = True
+    # unseen seeds +0.03 mAP@0.5:0.95, but ~60 % more detector time with four UGVs in view (bench detector: 13.4
+    # -> 21.8 ms) and frame-to-command p50 22 -> 27 ms (bench latency), past both latency targets on a 2-core
+    # CPU. Off in the live service by default; `eval detector` and `eval heading` measure with it on.
+    refine: bool = False
     refine_conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
     fleet: bool = False  # take every vehicle's C1 frames (a ground station), newest per vehicle, batched
     max_batch: Annotated[int, Meta(ge=1, le=64)] = 8
