@@ -171,9 +171,7 @@ class Detector:
 
     def preprocess(self, imgs: list[np.ndarray]) -> tuple[np.ndarray, list[tuple[float, tuple[int, int]]]]:
         lbs, geo = [], []
-        for img in imgs:
-            if img.ndim == 3:
-                img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        for img in imgs:  # grayscale already: __call__ converts once, for both passes
             lb, r, pad = letterbox(img, self.imgsz)
             lbs.append(lb)
             geo.append((r, pad))

@@ -4,21 +4,30 @@ from __future__ import annotations
 
 import logging
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from schemas.topics import parse_key
 from services.detector.core import DetectorCore, Model
 from services.detector.settings import DetectorSettings
 from services.runtime import Node, Publisher, load_settings
 
+if TYPE_CHECKING:
+    from services.detector.refine import RefineConfig
+
 log = logging.getLogger("detector")
+
+
+def refine_config(s: DetectorSettings) -> RefineConfig | None:
+    """The second pass as the settings ask for it: a RefineConfig, or None when `refine` is off."""
+    from services.detector.refine import RefineConfig
+
+    return RefineConfig(conf=s.refine_conf) if s.refine else None
 
 
 def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
     """The detector, or None with the reason: the service then publishes valid=False Detections."""
     try:
         from services.detector.infer import Detector
-        from services.detector.refine import RefineConfig
 
         det = Detector(
             s.weights or None,
@@ -28,7 +37,7 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
             conf=s.conf,
             iou=s.iou,
             spin_wait=s.spin_wait,
-            refine=RefineConfig(conf=s.refine_conf) if s.refine else None,
+            refine=refine_config(s),
         )
         if det.backend == "torch":
             import torch

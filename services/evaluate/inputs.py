@@ -107,7 +107,7 @@ class Stack:
     # --- model loaders (each raises when its service has no usable model yet)
     def _load_detector(self) -> Any:
         from services.detector.infer import DEFAULT_ONNX, Detector
-        from services.detector.refine import DEFAULT_REFINE
+        from services.detector.main import refine_config
         from services.detector.settings import DetectorSettings
         from services.runtime.settings import build_settings
 
@@ -115,8 +115,7 @@ class Stack:
         if path is None and not DEFAULT_ONNX.exists():
             raise FileNotFoundError(f"no shipped detector weights at {DEFAULT_ONNX}")
         # As the service runs it: the second pass only where its settings turn it on (UAVUGV_DETECTOR_REFINE).
-        on = build_settings(DetectorSettings, "detector", {}).refine
-        return Detector(path, threads=1, refine=DEFAULT_REFINE if on else None)
+        return Detector(path, threads=1, refine=refine_config(build_settings(DetectorSettings, "detector", {})))
 
     def _load_heading(self) -> Any:
         from services.heading.core import SHIPPED, HeadingCore, crop_path
