@@ -7,6 +7,7 @@ exception path. Frames use newest-only inboxes: a service that falls behind skip
 
 from __future__ import annotations
 
+import faulthandler
 import logging
 import math
 import os
@@ -30,6 +31,8 @@ from services.runtime.transport import open_session
 T = TypeVar("T", bound=Struct)
 log = logging.getLogger(__name__)
 FIFO_DEPTH = 256
+# After a stop signal: how long the loop and the Zenoh teardown may take before the process leaves without them.
+STOP_GRACE_S = 5.0
 
 
 class Inbox(Generic[T]):
@@ -103,6 +106,7 @@ class Node:
         self._pubs: list[Publisher[Any]] = []
         self._start = time.monotonic()
         self._install_signals = install_signals
+        self._signalled = False
         self.session: zenoh.Session
 
     # --- lifecycle
@@ -136,8 +140,32 @@ class Node:
         log.info("%s stopped", self.service)
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        # Python runs this on the main thread between two bytecodes, possibly while that thread holds an Event's
+        # internal lock (inside wake.wait or stop.set): setting the Event here could wait forever on a lock this
+        # thread holds. So the handler takes no lock; a short thread sets the events.
+        if self._signalled:  # a second signal: the operator means now
+            log.warning("%s: second signal, leaving at once", self.service)
+            os._exit(128 + signum)
+        self._signalled = True
+        threading.Thread(target=self._stop_now, name="stop", daemon=True).start()
+
+    def _stop_now(self) -> None:
         self.stop.set()
         self.wake.set()
+        # A stop must end the process even when a library call (the Zenoh teardown, say) never returns. First a
+        # Python timer, which needs the GIL and leaves 0: a stop was asked for, and the loop has had its grace to
+        # finish the step it was in. Then faulthandler's C thread, which needs no GIL (a call stuck holding it)
+        # and leaves 1. Both write every thread's stack first, so the hang is seen, not just survived.
+        faulthandler.dump_traceback_later(2 * STOP_GRACE_S, exit=True)
+        timer = threading.Timer(STOP_GRACE_S, self._overdue)
+        timer.daemon = True
+        timer.start()
+
+    def _overdue(self) -> None:
+        log.error("%s still stopping %.0f s after the signal; stacks follow, then exit", self.service, STOP_GRACE_S)
+        faulthandler.dump_traceback(all_threads=True)
+        logging.shutdown()
+        os._exit(0)
 
     # --- pub/sub
     def publisher(self, name: str, vehicle: str | None = None) -> Publisher[Any]:

@@ -1,0 +1,81 @@
+"""A stop signal ends a node's process: at once when the loop and teardown are well, and within the grace (with
+every thread's stack in its output) when the teardown never returns; a second signal leaves at once."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from conftest import ROOT, wait_until
+
+# A node that says when it is spinning; HANG makes its Zenoh teardown never return, as a stuck library call would.
+SCRIPT = textwrap.dedent(
+    """
+    import sys, time
+    import services.runtime.node as node_mod
+    from services.runtime import Node, NodeSettings
+    node_mod.STOP_GRACE_S = 1.0
+
+    class StuckClose:
+        def __init__(self, session):
+            self.session = session
+        def __getattr__(self, name):
+            return getattr(self.session, name)
+        def close(self):
+            time.sleep(3600)
+
+    with Node("probe", NodeSettings(connect=[sys.argv[1]])) as node:
+        if sys.argv[2] == "hang":
+            node.session = StuckClose(node.session)
+        print("spinning", flush=True)
+        node.spin(lambda now: None, period_s=0.01)
+        print("left the loop", flush=True)
+    """
+)
+
+
+def _start(router: str, mode: str, log: Path) -> subprocess.Popen[bytes]:
+    with log.open("wb") as out:
+        return subprocess.Popen(
+            [sys.executable, "-c", SCRIPT, router, mode], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT
+        )
+
+
+@pytest.mark.parametrize("mode", ["well", "hang"])
+def test_sigterm_ends_the_process(router: str, mode: str, tmp_path: Path) -> None:
+    log = tmp_path / "probe.log"
+    proc = _start(router, mode, log)
+    try:
+        wait_until(lambda: "spinning" in log.read_text(), 60, "the probe to spin")
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    out = log.read_text()
+    assert code == 0, out
+    assert "left the loop" in out
+    if mode == "hang":
+        assert "still stopping" in out
+        assert "most recent call first" in out  # faulthandler's stack of each thread
+    else:
+        assert "still stopping" not in out
+
+
+def test_second_signal_leaves_at_once(router: str, tmp_path: Path) -> None:
+    log = tmp_path / "probe.log"
+    proc = _start(router, "hang", log)
+    try:
+        wait_until(lambda: "spinning" in log.read_text(), 60, "the probe to spin")
+        proc.send_signal(signal.SIGTERM)
+        wait_until(lambda: "left the loop" in log.read_text(), 30, "the loop to end")
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 128 + signal.SIGINT, log.read_text()
