@@ -97,9 +97,10 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # approach does not enter avoid and keeps at least near_min_vx_mps: the UAV passes over
     # the UGV, which the sim keeps out of obstacles' way, and C2 takes over. 1.0 turns the rule off. The floor
     # must outrun a UGV driving away (the sim's are up to 0.4 m/s): at 0.3 the gap to 300083's grew 1.2 -> 1.9 m,
-    # at 0.5 it landed at 38 s.
+    # at 0.5 it landed at 38 s, but seed 360073 (a UGV leaving at ~0.34 m/s, p_coll 1.0 from 2.6 m on) closed at
+    # 0.14 m/s and ran out the 45 s; 0.7 outruns the fastest UGV by 0.3 m/s.
     near_target_area: Prob = 0.05
-    near_min_vx_mps: Speed = 0.5
+    near_min_vx_mps: Speed = 0.7
 
     # Avoid: evasive side-step and yaw towards the free side (DroNet's steering) while p_coll is high.
     avoid_enter_prob: Prob = 0.7
