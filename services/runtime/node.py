@@ -32,7 +32,9 @@ T = TypeVar("T", bound=Struct)
 log = logging.getLogger(__name__)
 FIFO_DEPTH = 256
 # After a stop signal: how long the loop and the Zenoh teardown may take before the process leaves without them.
-STOP_GRACE_S = 5.0
+# Below the launcher's 3 s before SIGKILL, so a stuck stop still prints its stacks and exits on its own; a normal
+# stop takes milliseconds. No service writes anything at exit that this could cut short.
+STOP_GRACE_S = 2.5
 
 
 class Inbox(Generic[T]):
