@@ -192,6 +192,25 @@ def test_avoid_when_collision_likely_then_resume() -> None:
     assert sim.run(10, targets=((1, 0.0, 0.01),), p=0.1).state in ("align", "approach")
 
 
+def test_avoid_keeps_its_side_until_the_steering_clearly_turns() -> None:
+    sim = Sim(avoid_enter_prob=0.7, avoid_vy_mps=0.3, avoid_flip_steer=0.3, avoid_timeout_s=60.0)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=0.2).vy_mps == pytest.approx(0.3)  # left, as steered
+    for steer in (-0.1, 0.08, -0.2, 0.0, -0.29):  # steering ≈ 0 between two obstacles: no back and forth
+        assert sim.step(targets=((1, 0.0, 0.01),), p=0.95, steer=steer).vy_mps == pytest.approx(0.3)
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.95, steer=-0.5).vy_mps == pytest.approx(-0.3)  # clearly right
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.95, steer=0.2).vy_mps == pytest.approx(-0.3)
+    sim.run(40, targets=((1, 0.0, 0.01),), p=0.0)  # clear: back to the approach
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    # A new avoid chooses afresh from the steering.
+    assert sim.run(2, targets=((1, 0.0, 0.01),), p=0.9, steer=0.1).vy_mps == pytest.approx(0.3)
+    # The default keeps the side for the whole avoid, however the steering swings.
+    sim = Sim(avoid_enter_prob=0.7, avoid_vy_mps=0.3, avoid_timeout_s=60.0)
+    sim.run(3, targets=((1, 0.0, 0.01),))
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=-0.2).vy_mps == pytest.approx(-0.3)
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=0.9).vy_mps == pytest.approx(-0.3)
+
+
 def test_near_the_target_an_alarm_slows_the_approach_but_does_not_stop_it() -> None:
     # Once the locked UGV's box has been near_target_area big, p_coll is taken for that UGV: no avoid, and the
     # forward speed never drops below near_min_vx_mps, also while coasting with the UGV under C1.

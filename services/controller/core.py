@@ -71,6 +71,7 @@ class Controller:
         self._integral = (0.0, 0.0)
         self._yaw_i = 0.0
         self._avoid_side = 1.0
+        self._avoid_side_chosen = False
         self._bearing_rate = 0.0
         self._bearing_accel = 0.0
         self._heading_gap = 0.0  # between the last two headings of the target
@@ -274,8 +275,12 @@ class Controller:
     def _avoid(self, dt: float, target: HeadingTarget | None, p: float, steer: float) -> Command:
         """Side-step towards the free side with no forward speed; keep facing the target when it is in view (so
         the approach resumes straight away), else yaw with the steering."""
-        if abs(steer) > 0.05:  # keep the side chosen while blocked: a clearing corridor reads steering ≈ 0
+        # The side is chosen once, when the avoid starts, and changed only when the steering clearly says the other
+        # side is freer (avoid_flip_steer): a clearing corridor, or one between two obstacles, reads steering ≈ 0.
+        flip = _sign(steer) != self._avoid_side and abs(steer) > self.s.avoid_flip_steer
+        if abs(steer) > 0.05 and (not self._avoid_side_chosen or flip):
             self._avoid_side = _sign(steer)
+            self._avoid_side_chosen = True
         vy = self._avoid_side * self.s.avoid_vy_mps
         why = f"p_coll {p:.2f}, steering {steer:+.2f}"
         yaw = self._yaw_towards(dt, target) if target is not None else self.s.avoid_yaw_gain * steer
@@ -465,6 +470,7 @@ class Controller:
         self.state = state
         self._entered_s = now
         self._clear_since = None
+        self._avoid_side_chosen = False
         if state in ("hover", "search", "land", "abort"):
             self._vx = 0.0
             self._yaw = 0.0

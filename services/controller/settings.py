@@ -107,6 +107,12 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     avoid_exit_prob: Prob = 0.4
     avoid_clear_s: Seconds = 0.5  # p_coll below the exit level this long → resume
     avoid_vy_mps: Speed = 0.3
+    # The side-step's side is DroNet's steering sign when an avoid starts, then kept until the steering points the
+    # other way by more than this (1.0: never, within one avoid). Following every sign (|steering| > 0.05) slid
+    # the UAV back and forth in place between two boxes 2-3 m ahead until the avoid timeout (seed 370108 of world
+    # 0; 340037 of world 340000); so did 0.3, as the steering swung +-0.3 with each slide. Kept, the side-step
+    # passes the box in 10 s and 370108 lands at 28 s. Side-stepping never meets what DroNet sees ahead.
+    avoid_flip_steer: Annotated[float, Meta(ge=0.0, le=1.0)] = 1.0
     avoid_yaw_gain: Rate = 0.5  # rad/s per unit of steering
     # Still blocked after this → abort. 10 s aborted seed 130006 (every real model): the UGV drove past a pillar, the
     # UAV kept facing it so the pillar stayed ahead, and the alarm ended just after 10 s; with 20 s it landed.
