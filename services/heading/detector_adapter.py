@@ -29,7 +29,9 @@ def detect_images(data_dir: str | Path, images: list[str], weights: str | None) 
     from services.detector.infer import Detector  # offline tool only: see the module docstring
 
     det = Detector(weights)
-    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{det.weights}|{det.refine}|{len(images)}".encode()).hexdigest()[:16]
+    # The weights' content, not only their path: new weights exported over the shipped file must not meet old boxes.
+    digest = hashlib.sha1(Path(det.weights).read_bytes()).hexdigest()
+    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{len(images)}".encode()).hexdigest()[:16]
     cache = CACHE / f"{key}.json"
     if cache.exists():
         return dict(json.loads(cache.read_text()))
