@@ -7,6 +7,8 @@ import signal
 import subprocess
 import sys
 import textwrap
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -38,24 +40,28 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def _start(router: str, mode: str, log: Path) -> subprocess.Popen[bytes]:
+@contextmanager
+def probe(router: str, mode: str, tmp_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], Path]]:
+    """The probe, spinning; killed on the way out whatever the test did."""
+    log = tmp_path / "probe.log"
     with log.open("wb") as out:
-        return subprocess.Popen(
+        proc = subprocess.Popen(
             [sys.executable, "-c", SCRIPT, router, mode], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT
         )
+    try:
+        wait_until(lambda: "spinning" in log.read_text(), 60, "the probe to spin")
+        yield proc, log
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
 
 
 @pytest.mark.parametrize("mode", ["well", "hang"])
 def test_sigterm_ends_the_process(router: str, mode: str, tmp_path: Path) -> None:
-    log = tmp_path / "probe.log"
-    proc = _start(router, mode, log)
-    try:
-        wait_until(lambda: "spinning" in log.read_text(), 60, "the probe to spin")
+    with probe(router, mode, tmp_path) as (proc, log):
         proc.send_signal(signal.SIGTERM)
         code = proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     out = log.read_text()
     assert code == 0, out
     assert "left the loop" in out
@@ -67,15 +73,9 @@ def test_sigterm_ends_the_process(router: str, mode: str, tmp_path: Path) -> Non
 
 
 def test_second_signal_leaves_at_once(router: str, tmp_path: Path) -> None:
-    log = tmp_path / "probe.log"
-    proc = _start(router, "hang", log)
-    try:
-        wait_until(lambda: "spinning" in log.read_text(), 60, "the probe to spin")
+    with probe(router, "hang", tmp_path) as (proc, log):
         proc.send_signal(signal.SIGTERM)
         wait_until(lambda: "left the loop" in log.read_text(), 30, "the loop to end")
         proc.send_signal(signal.SIGINT)
         code = proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert code == 128 + signal.SIGINT, log.read_text()
