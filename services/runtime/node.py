@@ -164,7 +164,7 @@ class Node:
         timer.start()
 
     def _overdue(self) -> None:
-        log.error("%s still stopping %.0f s after the signal; stacks follow, then exit", self.service, STOP_GRACE_S)
+        log.error("%s still stopping %.1f s after the signal; stacks follow, then exit", self.service, STOP_GRACE_S)
         faulthandler.dump_traceback(all_threads=True)
         logging.shutdown()
         os._exit(0)
