@@ -202,7 +202,11 @@ def test_avoid_keeps_its_side_until_the_steering_clearly_turns() -> None:
     assert sim.step(targets=((1, 0.0, 0.01),), p=0.95, steer=0.2).vy_mps == pytest.approx(-0.3)
     sim.run(40, targets=((1, 0.0, 0.01),), p=0.0)  # clear: back to the approach
     sim.run(3, targets=((1, 0.0, 0.01),))
-    # A new avoid chooses afresh from the steering.
+    # An avoid soon after keeps the last one's side (avoid_side_keep_s) ...
+    assert sim.run(2, targets=((1, 0.0, 0.01),), p=0.9, steer=0.1).vy_mps == pytest.approx(-0.3)
+    # ... one after a longer clear spell chooses afresh from the steering.
+    sim.run(int(3.0 / DT), targets=((1, 0.0, 0.01),), p=0.0)
+    sim.run(int(sim.ctl.s.avoid_side_keep_s / DT), targets=((1, 0.0, 0.01),))
     assert sim.run(2, targets=((1, 0.0, 0.01),), p=0.9, steer=0.1).vy_mps == pytest.approx(0.3)
     # The default keeps the side for the whole avoid, however the steering swings.
     sim = Sim(avoid_enter_prob=0.7, avoid_vy_mps=0.3, avoid_timeout_s=60.0)
@@ -229,6 +233,20 @@ def test_near_the_target_an_alarm_slows_the_approach_but_does_not_stop_it() -> N
     cmd = sim.run(int(3.0 / DT), targets=((2, 0.0, 0.02),))
     assert cmd.state == "approach" and cmd.target_id == 2
     assert sim.step(targets=((2, 0.0, 0.02),), p=0.95).state == "avoid"
+
+
+def test_a_far_target_is_approached_faster() -> None:
+    # Below far_target_area the cap is approach_far_vx_mps; DroNet's (1 - p) and the heading slowdown still apply.
+    kw = dict(speed_alpha=1.0, approach_vx_mps=0.8, approach_far_vx_mps=1.0, far_target_area=0.01)
+    sim = Sim(**kw)
+    sim.run(3, targets=((1, 0.0, 0.005),))
+    assert sim.step(targets=((1, 0.0, 0.005),)).vx_mps == pytest.approx(1.0)
+    assert sim.step(targets=((1, 0.0, 0.005),), p=0.5).vx_mps == pytest.approx(0.5)
+    assert sim.step(targets=((1, 0.0, 0.02),)).vx_mps == pytest.approx(0.8)  # closer: the usual cap
+    assert sim.step(targets=((1, 5.0, 0.005),)).vx_mps == pytest.approx(0.5)  # half the speed at half the slowdown
+    sim = Sim(**{**kw, "approach_far_vx_mps": 0.8})  # equal caps: the rule is off
+    sim.run(3, targets=((1, 0.0, 0.005),))
+    assert sim.step(targets=((1, 0.0, 0.005),)).vx_mps == pytest.approx(0.8)
 
 
 def test_avoid_times_out_to_abort_then_search() -> None:

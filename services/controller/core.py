@@ -72,6 +72,7 @@ class Controller:
         self._yaw_i = 0.0
         self._avoid_side = 1.0
         self._avoid_side_chosen = False
+        self._avoid_left_s: float | None = None  # when the last avoid ended (see avoid_side_keep_s)
         self._bearing_rate = 0.0
         self._bearing_accel = 0.0
         self._heading_gap = 0.0  # between the last two headings of the target
@@ -156,8 +157,11 @@ class Controller:
         """The locked target has come close (near_target_area): from here on DroNet mostly sees that UGV."""
         return self._target_id is not None and self._target_peak_area >= self.s.near_target_area
 
-    def _approach_vx(self, p: float, slow: float) -> float:
-        vx = (1.0 - p) * self.s.approach_vx_mps * slow
+    def _approach_vx(self, p: float, slow: float, area: float | None = None) -> float:
+        # `area`: the target's box now (None when it is out of view). Far off (a small box), the cap is higher.
+        far = area is not None and area < self.s.far_target_area and not self._near_target()
+        vmax = self.s.approach_far_vx_mps if far else self.s.approach_vx_mps
+        vx = (1.0 - p) * vmax * slow
         return max(vx, self.s.near_min_vx_mps * slow) if self._near_target() else vx
 
     def _slipped_away(self, est: Message | None, now: float) -> bool:
@@ -346,7 +350,7 @@ class Controller:
         vx = 0.0
         if self.state == "approach":
             slow = max(0.0, 1.0 - abs(err_deg) / self.s.heading_slowdown_deg)
-            vx = self._approach_vx(p, slow)
+            vx = self._approach_vx(p, slow, target.area)
         why = f"target {target.track_id} at {err_deg:+.2f} deg, p_coll {p:.2f}"
         cmd = self._fly(dt, vx, vy, 0.0, yaw, why, seq)
         return Command(
@@ -467,10 +471,14 @@ class Controller:
     def _enter(self, now: float, state: State) -> None:
         if state == self.state:
             return
+        if self.state == "avoid":
+            self._avoid_left_s = now
         self.state = state
         self._entered_s = now
         self._clear_since = None
-        self._avoid_side_chosen = False
+        # An avoid soon after the last one keeps its side (avoid_side_keep_s); any other starts afresh.
+        left = self._avoid_left_s
+        self._avoid_side_chosen = state == "avoid" and left is not None and now - left <= self.s.avoid_side_keep_s
         if state in ("hover", "search", "land", "abort"):
             self._vx = 0.0
             self._yaw = 0.0

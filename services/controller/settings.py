@@ -86,6 +86,11 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     align_deg: Deg = 0.5
     realign_deg: Deg = 8.0  # |error| beyond this during approach → align
     approach_vx_mps: Speed = 0.8  # v_max of DroNet's (1 − p_coll)·v_max
+    # While the target's box is smaller than far_target_area (normalised; 0.01 is about 7 m off in C1) the cap is
+    # approach_far_vx_mps. A UGV 10-11 m off driving away at up to 0.4 m/s closed at ~0.45 m/s under the 0.8 cap
+    # and the 45 s ran out 4 m short (seed 390004 of world 390000). DroNet's (1 − p_coll) applies as before.
+    approach_far_vx_mps: Speed = 1.0
+    far_target_area: Prob = 0.01
     approach_steer_mps: Speed = 1.0  # sideways speed while approaching: this × p_coll × DroNet's steering (0: off)
     heading_slowdown_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 10.0  # speed × max(0, 1 − |err|/this)
     speed_alpha: Alpha = 0.3
@@ -113,6 +118,10 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # 0; 340037 of world 340000); so did 0.3, as the steering swung +-0.3 with each slide. Kept, the side-step
     # passes the box in 10 s and 370108 lands at 28 s. Side-stepping never meets what DroNet sees ahead.
     avoid_flip_steer: Annotated[float, Meta(ge=0.0, le=1.0)] = 1.0
+    # An avoid that starts within this long after the last one ended keeps that one's side (0: each chooses anew
+    # from the steering). Seed 390173 of world 390000: a side-step along a box cleared it, the realign turned the
+    # box back into view, and the next avoid, its steering +0.07, went back the other way for 6 s; timeout.
+    avoid_side_keep_s: Seconds = 10.0
     avoid_yaw_gain: Rate = 0.5  # rad/s per unit of steering
     # Still blocked after this → abort. 10 s aborted seed 130006 (every real model): the UGV drove past a pillar, the
     # UAV kept facing it so the pillar stayed ahead, and the alarm ended just after 10 s; with 20 s it landed.

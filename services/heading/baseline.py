@@ -73,7 +73,7 @@ class Camera:
         a = (np.asarray(u, dtype=float) - self.cx) / self.fx
         b = (np.asarray(v, dtype=float) - self.cy) / self.fy
         # ray = forward + a*right + b*down; its body x and y components:
-        return np.degrees(np.arctan2(-a, math.cos(p) - b * math.sin(p)))
+        return np.asarray(np.degrees(np.arctan2(-a, math.cos(p) - b * math.sin(p))), dtype=float)
 
     def ground_bearing_deg(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """REP-103 bearing from the UAV centre of the point where the ray through (u, v) meets the plane at
@@ -86,7 +86,7 @@ class Camera:
             t = (self.target_z_m - self.height_m) / rz
         hit = np.isfinite(t) & (t > 0)
         t = np.where(hit, t, 1e6)  # far along the ray: its own bearing
-        return np.degrees(np.arctan2(t * ry, t * rx + self.mount_x_m))
+        return np.asarray(np.degrees(np.arctan2(t * ry, t * rx + self.mount_x_m)), dtype=float)
 
 
 def baseline_heading_deg(xyxy: np.ndarray, camera: Camera) -> np.ndarray:

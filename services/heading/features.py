@@ -117,7 +117,7 @@ class Normaliser:
         return np.asarray((x - self.mean) / self.std, dtype=np.float32)
 
     def y(self, y: np.ndarray) -> np.ndarray:
-        return ((y - self.y_mean) / self.y_std).astype(np.float32)
+        return np.asarray((y - self.y_mean) / self.y_std, dtype=np.float32)
 
     def y_inverse(self, y: np.ndarray) -> np.ndarray:
         return np.asarray(y * self.y_std + self.y_mean)
