@@ -179,7 +179,8 @@ def test_target_lost_coasts_then_searches() -> None:
 
 
 def test_avoid_when_collision_likely_then_resume() -> None:
-    sim = Sim(avoid_enter_prob=0.7, avoid_exit_prob=0.4, avoid_clear_s=0.2, avoid_vy_mps=0.3)
+    # alarm_hold_m off: the resume here is on DroNet's reading alone (the hold has its own test).
+    sim = Sim(avoid_enter_prob=0.7, avoid_exit_prob=0.4, avoid_clear_s=0.2, avoid_vy_mps=0.3, alarm_hold_m=0.0)
     sim.run(3, targets=((1, 0.0, 0.01),))
     cmd = sim.step(targets=((1, 0.0, 0.01),), p=0.9, steer=-0.5)
     assert cmd.state == "avoid"
@@ -233,6 +234,30 @@ def test_near_the_target_an_alarm_slows_the_approach_but_does_not_stop_it() -> N
     cmd = sim.run(int(3.0 / DT), targets=((2, 0.0, 0.02),))
     assert cmd.state == "approach" and cmd.target_id == 2
     assert sim.step(targets=((2, 0.0, 0.02),), p=0.95).state == "avoid"
+
+
+def test_an_alarm_is_held_until_the_uav_has_moved_or_turned() -> None:
+    # Aligning (standing still) in front of a box: DroNet reads p 0.9, then 0.0 as the box comes too near to see.
+    kw = dict(avoid_enter_prob=0.7, avoid_clear_s=0.2, avoid_vy_mps=0.3, alarm_hold_m=0.3, speed_alpha=1.0)
+    sim = Sim(**kw)
+    sim.run(3, targets=((1, 3.0, 0.02),), p=0.9)
+    cmd = sim.run(3, targets=((1, 0.0, 0.02),), p=0.0)
+    assert cmd.state == "avoid" and cmd.vx_mps == pytest.approx(0.0)  # the approach saw the held alarm
+    # Side-stepping at 0.3 m/s: clear once 0.3 m are flown (about 1 s), then avoid_clear_s.
+    cmds = [sim.step(targets=((1, 0.0, 0.02),)) for _ in range(int(2.0 / DT))]
+    assert max(c.vx_mps for c in cmds[: int(0.8 / DT)]) < 0.1  # nothing forward while it is held
+    assert cmds[-1].state == "approach" and cmds[-1].vx_mps == pytest.approx(0.8)
+    # A turn away from the alarm's direction ends the hold too.
+    for off_deg, turns in ((60.0, True), (3.0, False)):
+        sim = Sim(**{**kw, "alarm_hold_m": 5.0, "alarm_hold_yaw_deg": 20.0})  # only a turn can end it here
+        sim.step(targets=((1, off_deg, 0.02),), p=0.9)
+        sim.run(30, targets=((1, off_deg, 0.02),))  # aligning on a target this far off: the UAV turns for 1 s
+        states = {sim.step(targets=((1, 0.0, 0.02),)).state for _ in range(10)}
+        assert states == ({"approach"} if turns else {"approach", "avoid"})  # held: one approach step, then avoid
+    # Off: the approach goes on DroNet's reading alone.
+    sim = Sim(**{**kw, "alarm_hold_m": 0.0})
+    sim.run(3, targets=((1, 3.0, 0.02),), p=0.9)
+    assert sim.run(3, targets=((1, 0.0, 0.02),), p=0.0).state == "approach"
 
 
 def test_a_far_target_is_approached_faster() -> None:
@@ -430,6 +455,7 @@ def test_limits_on_every_output() -> None:
         descent_mps=1.0,
         centre_tolerance=1.0,
         yaw_kp=20.0,
+        alarm_hold_m=0.0,  # at 0.05 m/s sideways the hold would keep the avoid for 6 s
     )
     cmds = [
         sim.step(targets=((1, 90.0, 0.01),)),

@@ -84,6 +84,11 @@ class Controller:
         self._yaw_angle = 0.0
         self._hold = (0.0, 0.0)
         self._touchdown_s: float | None = None
+        # Dead-reckoned horizontal distance flown (from our own commands), and the last alarm: its probability and
+        # where (distance flown, yaw) it was read. See alarm_hold_m.
+        self._speed_out = 0.0
+        self._flown_m = 0.0
+        self._alarm: tuple[float, float, float] | None = None
 
     def configure(self, settings: ControllerSettings) -> None:
         """Apply new settings live; the state and the filters carry on."""
@@ -164,6 +169,22 @@ class Controller:
         vx = (1.0 - p) * vmax * slow
         return max(vx, self.s.near_min_vx_mps * slow) if self._near_target() else vx
 
+    def _held_alarm(self, p: float) -> float:
+        """p_coll, held at the last alarm's level (>= avoid_enter_prob) until the UAV has flown alarm_hold_m or
+        turned alarm_hold_yaw_deg since: DroNet cannot see an obstacle nearer than its corridor (~0.7 m), so an
+        alarm that ends while the UAV stands still (aligning) means the obstacle is closer, not gone."""
+        if p >= self.s.avoid_enter_prob:
+            self._alarm = (p, self._flown_m, self._yaw_angle)
+            return p
+        if self._alarm is None or self.s.alarm_hold_m <= 0.0:
+            return p
+        level, flown, yaw = self._alarm
+        turned = abs(math.degrees(self._yaw_angle - yaw))
+        if self._flown_m - flown >= self.s.alarm_hold_m or turned >= self.s.alarm_hold_yaw_deg:
+            self._alarm = None
+            return p
+        return max(p, level)
+
     def _slipped_away(self, est: Message | None, now: float) -> bool:
         """The locked target is missing from the estimate, last seen within coast_s."""
         ids = {t.track_id for t in est.targets} if isinstance(est, HeadingEstimate) else set()
@@ -182,6 +203,7 @@ class Controller:
         dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
         self._last_now = now
         self._advance_response(dt)
+        self._flown_m += self._speed_out * dt
         self._ingest(now, "heading", heading)
         self._ingest(now, "collision", collision)
         self._ingest(now, "landing", landing)
@@ -213,6 +235,9 @@ class Controller:
             self._target_seen_s = now
             self._target_peak_area = max(self._target_peak_area, target.area)
         p = coll.probability if isinstance(coll, CollisionRisk) else 0.0
+        # What going forward is judged on: the held alarm, except near the target, where DroNet sees the UGV.
+        held = self._held_alarm(p)
+        p_go = p if self._near_target() else held
         steer = coll.steering if isinstance(coll, CollisionRisk) else 0.0
         pad_ok = self._pad_streak >= self.s.pad_confirm_frames and isinstance(pad, LandingStatus)
         patience = self.s.coast_s if self.state == "approach" else self.s.target_lost_s
@@ -227,7 +252,7 @@ class Controller:
             self._enter(now, "search")
         elif self.state == "align" and target is not None and abs(target.heading_deg) <= self.s.align_deg:
             self._enter(now, "approach")
-        elif self.state == "approach" and p >= self.s.avoid_enter_prob and not self._near_target():
+        elif self.state == "approach" and p_go >= self.s.avoid_enter_prob and not self._near_target():
             self._enter(now, "avoid")
         elif (
             self.state == "approach"
@@ -236,7 +261,7 @@ class Controller:
         ):
             self._enter(now, "align")  # a new target is approached only once aligned on it
         elif self.state == "avoid":
-            self._clear_since = (self._clear_since or now) if p < self.s.avoid_exit_prob else None
+            self._clear_since = (self._clear_since or now) if p_go < self.s.avoid_exit_prob else None
             if self._clear_since is not None and now - self._clear_since >= self.s.avoid_clear_s:
                 self._enter(now, "align")
             elif in_state > self.s.avoid_timeout_s:
@@ -254,7 +279,7 @@ class Controller:
         if self.state == "search":
             return self._search(dt, now - self._entered_s, p, c1)
         if self.state in ("align", "approach"):
-            return self._track(dt, target, p, steer, c1)
+            return self._track(dt, target, p_go, steer, c1)
         if self.state == "avoid":
             return self._avoid(dt, target, p, steer)
         if self.state == "land":
@@ -450,6 +475,7 @@ class Controller:
     def _out(self, vx: float, vy: float, vz: float, yaw: float, why: str, seq: int) -> Command:
         s = self.s
         self._yaw_cmd_out = _clamp(yaw, s.max_yaw_rate_radps)
+        self._speed_out = math.hypot(_clamp(vx, s.max_vx_mps), _clamp(vy, s.max_vy_mps))
         return Command(
             _clamp(vx, s.max_vx_mps),
             _clamp(vy, s.max_vy_mps),
@@ -466,6 +492,7 @@ class Controller:
             self._enter(now, "hover")
         seq = max(self._seq("heading"), self._seq("collision"))
         self._yaw_cmd_out = 0.0
+        self._speed_out = 0.0
         return Command(0.0, 0.0, 0.0, 0.0, "hover", why[:512], seq)
 
     def _enter(self, now: float, state: State) -> None:

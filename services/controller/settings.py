@@ -122,6 +122,12 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # from the steering). Seed 390173 of world 390000: a side-step along a box cleared it, the realign turned the
     # box back into view, and the next avoid, its steering +0.07, went back the other way for 6 s; timeout.
     avoid_side_keep_s: Seconds = 10.0
+    # An alarm (p_coll >= avoid_enter_prob) is held until the UAV has flown alarm_hold_m (dead-reckoned from its
+    # own commands) or turned alarm_hold_yaw_deg since the last one (0 m: off). Seed 400031 of world 400000:
+    # aligning (no forward motion) 0.6 m in front of a box, DroNet read p 1.0, then 0.00 as the box came nearer
+    # than its corridor, and the approach that followed flew into it.
+    alarm_hold_m: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.3
+    alarm_hold_yaw_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 30.0
     avoid_yaw_gain: Rate = 0.5  # rad/s per unit of steering
     # Still blocked after this → abort. 10 s aborted seed 130006 (every real model): the UGV drove past a pillar, the
     # UAV kept facing it so the pillar stayed ahead, and the alarm ended just after 10 s; with 20 s it landed.
