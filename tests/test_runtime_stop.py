@@ -1,5 +1,6 @@
 """A stop signal ends a node's process: at once when the loop and teardown are well, and within the grace (with
-every thread's stack in its output) when the teardown never returns; a second signal leaves at once."""
+every thread's stack in its output) when the teardown never returns or the loop is stuck in a native call that
+never gives Python's signal handler a turn; a second signal leaves at once."""
 
 from __future__ import annotations
 
@@ -14,10 +15,12 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, wait_until
 
-# A node that says when it is spinning; HANG makes its Zenoh teardown never return, as a stuck library call would.
+# A node that says when it is spinning; "hang" makes its Zenoh teardown never return, as a stuck library call would;
+# "native" blocks its loop in a C call that signals do not interrupt (locking a glibc default mutex it already holds,
+# whose all-zero bytes are PTHREAD_MUTEX_INITIALIZER), so the main thread never runs Python again.
 SCRIPT = textwrap.dedent(
     """
-    import sys, time
+    import ctypes, sys, time
     import services.runtime.node as node_mod
     from services.runtime import Node, NodeSettings
     node_mod.STOP_GRACE_S = 1.0
@@ -34,6 +37,10 @@ SCRIPT = textwrap.dedent(
         if sys.argv[2] == "hang":
             node.session = StuckClose(node.session)
         print("spinning", flush=True)
+        if sys.argv[2] == "native":
+            libc, mutex = ctypes.CDLL(None), ctypes.create_string_buffer(64)
+            libc.pthread_mutex_lock(mutex)
+            libc.pthread_mutex_lock(mutex)
         node.spin(lambda now: None, period_s=0.01)
         print("left the loop", flush=True)
     """
@@ -57,15 +64,15 @@ def probe(router: str, mode: str, tmp_path: Path) -> Iterator[tuple[subprocess.P
         proc.wait()
 
 
-@pytest.mark.parametrize("mode", ["well", "hang"])
+@pytest.mark.parametrize("mode", ["well", "hang", "native"])
 def test_sigterm_ends_the_process(router: str, mode: str, tmp_path: Path) -> None:
     with probe(router, mode, tmp_path) as (proc, log):
         proc.send_signal(signal.SIGTERM)
         code = proc.wait(60)
     out = log.read_text()
     assert code == 0, out
-    assert "left the loop" in out
-    if mode == "hang":
+    assert ("left the loop" in out) == (mode != "native")
+    if mode != "well":
         assert "still stopping" in out
         assert "most recent call first" in out  # faulthandler's stack of each thread
     else:

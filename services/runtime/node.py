@@ -37,6 +37,10 @@ FIFO_DEPTH = 256
 STOP_GRACE_S = 2.5
 
 
+def _ignore(signum: int, frame: FrameType | None) -> None:
+    """The Python-level handler: the work is done by Node._watch, which the C-level handler wakes."""
+
+
 class Inbox(Generic[T]):
     def __init__(self, topic_: Topic, depth: int, wake: threading.Event) -> None:
         self.topic = topic_
@@ -114,8 +118,7 @@ class Node:
     # --- lifecycle
     def __enter__(self) -> Node:
         if self._install_signals and threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, self._on_signal)
-            signal.signal(signal.SIGINT, self._on_signal)
+            self._watch_signals()
         if self.settings.nice and hasattr(os, "nice"):
             # "At least this nice", not "this much nicer": services composed in one process (tests, a bench) must
             # not push each other's niceness up step by step.
@@ -141,15 +144,32 @@ class Node:
         self.session.close()
         log.info("%s stopped", self.service)
 
-    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
-        # Python runs this on the main thread between two bytecodes, possibly while that thread holds an Event's
-        # internal lock (inside wake.wait or stop.set): setting the Event here could wait forever on a lock this
-        # thread holds. So the handler takes no lock; a short thread sets the events.
+    def _watch_signals(self) -> None:
+        # Python runs a signal handler on the main thread, and only between two bytecodes: a main thread stuck in
+        # a native call (a Zenoh put or close that never returns) would never see the stop, and a handler that
+        # took a lock the interrupted code holds would wait forever. So the handler does nothing; the C-level
+        # handler writes each signal's number to a pipe at once, whatever the main thread is doing, and a
+        # watcher thread reads it and starts the stop.
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)  # set_wakeup_fd requires it; a full pipe drops a byte, never blocks
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(signum, _ignore)
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        threading.Thread(target=self._watch, args=(read_fd,), name="signals", daemon=True).start()
+
+    def _watch(self, read_fd: int) -> None:
+        while True:
+            for signum in os.read(read_fd, 64):
+                if signum in (signal.SIGTERM, signal.SIGINT):
+                    self._on_signal(signum)
+
+    def _on_signal(self, signum: int) -> None:
         if self._signalled:  # a second signal: the operator means now
             log.warning("%s: second signal, leaving at once", self.service)
+            logging.shutdown()
             os._exit(128 + signum)
         self._signalled = True
-        threading.Thread(target=self._stop_now, name="stop", daemon=True).start()
+        self._stop_now()
 
     def _stop_now(self) -> None:
         self.stop.set()
