@@ -43,7 +43,9 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
 
     # Output limits (applied to every command, whatever the state).
     max_vx_mps: Speed = 1.0
-    max_vy_mps: Speed = 0.5
+    # 0.7, not 0.5: a pad on a UGV driving sideways at 0.4 m/s, swinging under the UAV, saturated the centring at
+    # 0.5 and the final descent began 0.23 m off (seed 400000 of world 400000 missed the pad; at 0.7 it lands).
+    max_vy_mps: Speed = 0.7
     max_vz_mps: Speed = 0.5
     max_yaw_rate_radps: Rate = 1.0
 
