@@ -178,6 +178,27 @@ def test_target_lost_coasts_then_searches() -> None:
     assert sim.run(int(0.6 / DT)).state == "search"
 
 
+def test_a_target_lost_behind_an_alarm_is_looked_for_by_side_stepping() -> None:
+    # Aligning on a far UGV that goes behind a box DroNet sees: the loss is taken as hidden, an avoid side-steps
+    # (towards DroNet's free side) until the alarm clears; then align, and search only if it is still not seen.
+    kw = dict(target_lost_s=0.5, align_deg=1.0, avoid_enter_prob=0.7, avoid_exit_prob=0.4, avoid_clear_s=0.2)
+    sim = Sim(**kw)
+    sim.run(3, targets=((1, 5.0, 0.01),), p=0.9)
+    cmd = sim.run(int(0.6 / DT), p=0.9, steer=-0.4)
+    assert cmd.state == "avoid" and cmd.vy_mps < 0.0 and cmd.vx_mps == pytest.approx(0.0)
+    sim.run(int(1.5 / DT), p=0.0)  # the hold ends as the side-step flies on, then avoid_clear_s
+    assert sim.step(targets=((1, 5.0, 0.01),)).state == "align"
+    # No alarm: a plain loss is searched for; the option off: every loss is.
+    for overrides, p in (({}, 0.0), ({"avoid_when_lost": False}, 0.9)):
+        sim = Sim(**{**kw, **overrides})
+        sim.run(3, targets=((1, 5.0, 0.01),), p=p)
+        assert sim.run(int(0.6 / DT), p=p).state == "search"
+    # Near the target the UGV is what DroNet sees: a loss there is no hidden target.
+    sim = Sim(**{**kw, "near_target_area": 0.05})
+    sim.run(3, targets=((1, 5.0, 0.06),), p=0.9)
+    assert sim.run(int(0.6 / DT), p=0.9).state == "search"
+
+
 def test_avoid_when_collision_likely_then_resume() -> None:
     # alarm_hold_m off: the resume here is on DroNet's reading alone (the hold has its own test).
     sim = Sim(avoid_enter_prob=0.7, avoid_exit_prob=0.4, avoid_clear_s=0.2, avoid_vy_mps=0.3, alarm_hold_m=0.0)

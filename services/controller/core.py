@@ -249,7 +249,8 @@ class Controller:
         elif self.state == "search" and target is not None:
             self._enter(now, "align")
         elif self.state in ("align", "approach") and target is None and lost:
-            self._enter(now, "search")
+            hidden = self.s.avoid_when_lost and held >= self.s.avoid_enter_prob and not self._near_target()
+            self._enter(now, "avoid" if hidden else "search")
         elif self.state == "align" and target is not None and abs(target.heading_deg) <= self.s.align_deg:
             self._enter(now, "approach")
         elif self.state == "approach" and p_go >= self.s.avoid_enter_prob and not self._near_target():

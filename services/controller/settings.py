@@ -130,6 +130,11 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     # than its corridor, and the approach that followed flew into it.
     alarm_hold_m: Annotated[float, Meta(ge=0.0, le=5.0)] = 0.3
     alarm_hold_yaw_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 30.0
+    # A target lost (align or approach) while the held alarm is up, before it has come near, is taken to be hidden
+    # behind what DroNet sees: side-step (avoid) to look past it instead of scanning in place (false: search).
+    # Seed 410025 of world 410000: the UGV 7.6 m off went behind a box 2 m ahead while the UAV aligned on it, and
+    # a full 13 s scan on the spot found it again in the same place.
+    avoid_when_lost: bool = True
     avoid_yaw_gain: Rate = 0.5  # rad/s per unit of steering
     # Still blocked after this → abort. 10 s aborted seed 130006 (every real model): the UGV drove past a pillar, the
     # UAV kept facing it so the pillar stayed ahead, and the alarm ended just after 10 s; with 20 s it landed.
