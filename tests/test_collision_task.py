@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from services.sim.config import Obstacle, Scene, WorldConfig
-from services.sim.tasks.collision import CollisionTask
+from services.sim.tasks.collision import ALIGNED_DEG, LINED_FLOORS, CollisionTask
 from services.sim.world import World
 
 
@@ -91,3 +91,16 @@ def test_ugv_below_share_draws_free_frames_with_a_ugv_ahead(world: World) -> Non
         assert row["collision"] == 0 and z > 1.1
         assert any(task.corridor.near_m < f < task.corridor.far_m + 0.8 for f in ahead)
     assert CollisionTask().ugv_below_share == 0.0  # off by default: older datasets keep their draws
+
+
+def test_aligned_floor_share_faces_the_uav_along_a_lined_floor(world: World) -> None:
+    task = CollisionTask(aligned_floor_share=1.0)
+    labels = set()
+    for i in range(6):
+        _, row = task.sample(world, np.random.default_rng([7, i]), i)
+        labels.add(row["collision"])
+        yaw_deg = math.degrees(world.scene.uav[3]) % 90.0
+        assert min(yaw_deg, 90.0 - yaw_deg) <= ALIGNED_DEG + 1e-6
+        assert world.scene.floor in LINED_FLOORS
+    assert labels == {0, 1}  # both classes: the lines must carry no evidence either way
+    assert CollisionTask().aligned_floor_share == 0.0  # off by default: older datasets keep their draws

@@ -268,6 +268,12 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="collision: share of free frames with a parked UGV straight ahead, below the UAV's path (default 0)",
     )
+    p.add_argument(
+        "--aligned-floor-share",
+        type=float,
+        default=None,
+        help="collision: share of frames over a lined floor, the UAV facing along its lines (default 0)",
+    )
     p.add_argument("--force", action="store_true", help="write into a folder that already holds a dataset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -305,6 +311,11 @@ def main(argv: list[str] | None = None) -> int:
             print("--ugv-below-share: a share in [0, 1], for --task collision only", file=sys.stderr)
             return 2
         opts["ugv_below_share"] = a.ugv_below_share
+    if a.aligned_floor_share is not None:
+        if a.task != "collision" or not 0.0 <= a.aligned_floor_share <= 1.0:
+            print("--aligned-floor-share: a share in [0, 1], for --task collision only", file=sys.stderr)
+            return 2
+        opts["aligned_floor_share"] = a.aligned_floor_share
     summary = generate(out, a.frames, a.seed, cfg, a.task, a.workers, opts, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "task_options")}))
     return 0

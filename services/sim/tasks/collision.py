@@ -11,7 +11,10 @@ Labels are geometric (pybullet closest points between a collision-only corridor 
 so they hold for every obstacle in the scene, not only the one the task placed. Half the frames are drawn to be
 positive (an obstacle or a UGV placed in the corridor) and half negative (obstacles placed just beside, beyond or
 below it: the hard cases; with `open_share`, that share of them an open floor with no obstacle at all; with
-`ugv_below_share`, that share a parked UGV straight ahead under a UAV flying high enough to pass it), and a frame is kept only when the geometric label matches what was drawn, which keeps
+`ugv_below_share`, that share a parked UGV straight ahead under a UAV flying high enough to pass it). With
+`aligned_floor_share`, that share of all frames, of either class, is drawn over a floor with straight lines
+(tiles, checker, planks) and the UAV facing along them, so the lines run towards the horizon like the edges of a
+box. A frame is kept only when the geometric label matches what was drawn, which keeps
 the classes balanced. A free frame also keeps every body `clear_m` away from the corridor: near misses are
 re-drawn, so the two classes are separated by a dead band instead of meeting at a knife edge. Steering (REP-103, positive = left) points to the free side: away from the lateral centre of
 the nearest blocking body, stronger the nearer it is; 0 when the corridor is free.
@@ -30,8 +33,12 @@ import pybullet as pb
 from services.sim.bodies import HUSKY_TOP_M
 from services.sim.config import Obstacle, Scene, Trajectory, WorldConfig
 from services.sim.geometry import focal_px
+from services.sim.scene import N_FLOORS
+from services.sim.textures import FLOOR_KINDS
 
 COLUMNS = ("collision", "steering", "distance_m", "lateral_m", "uav_z", "blocker")
+LINED_FLOORS = tuple(i for i in range(N_FLOORS) if FLOOR_KINDS[i % len(FLOOR_KINDS)] in ("tiles", "checker", "planks"))
+ALIGNED_DEG = 12.0
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,7 @@ class CollisionTask:
         c1_px: int = 320,
         open_share: float = 0.0,
         ugv_below_share: float = 0.0,
+        aligned_floor_share: float = 0.0,
     ) -> None:
         self.corridor = corridor or Corridor()
         # Free frames drawn with no obstacle anywhere (an open floor, maybe a far UGV). 0 keeps the original
@@ -66,6 +74,12 @@ class CollisionTask:
         # without them took the target UGV itself for an obstacle at 2.5 m and held the UAV in avoid until the
         # trial ran out (closed-loop seed 240155). 0 keeps the older datasets' draws.
         self.ugv_below_share = ugv_below_share
+        # Frames (either class) over a lined floor with the UAV facing along its lines, within ALIGNED_DEG. DroNet
+        # trained without them read p 0.8-1.0 for 20 s over planks running ahead with nothing in the corridor
+        # (closed-loop seeds 410026 and 410185 of world 410000; 290195 of 290000): the converging lines look like
+        # an obstacle's edges, and a random yaw lines them up in only a few frames in a hundred. Both classes, so
+        # the lines are learnt as no evidence either way. 0 keeps the older datasets' draws.
+        self.aligned_floor_share = aligned_floor_share
         self.c1_px = c1_px
         self.uav_z = uav_z
         self.max_tries = max_tries
@@ -140,6 +154,11 @@ class CollisionTask:
     def _draw(self, world: Any, rng: np.random.Generator, positive: bool, seed: int) -> Scene:
         scene: Scene = world.sample_scene(rng, seed)
         x, y, _, yaw = scene.uav
+        if self.aligned_floor_share > 0 and rng.random() < self.aligned_floor_share and world.config.floor_textures:
+            # The floor quads are axis-aligned, so their lines run along world x and y.
+            quarter = float(rng.integers(4)) * math.pi / 2.0
+            yaw = quarter + math.radians(float(rng.uniform(-ALIGNED_DEG, ALIGNED_DEG)))
+            scene = msgspec.structs.replace(scene, floor=int(rng.choice(LINED_FLOORS)))
         z = float(rng.uniform(*self.uav_z))
         c, k = self.corridor, self._crop_tan(world.config)
         mx = world.config.c1.mount_xyz[0]
