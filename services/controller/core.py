@@ -237,7 +237,8 @@ class Controller:
         p = coll.probability if isinstance(coll, CollisionRisk) else 0.0
         # What going forward is judged on: the held alarm, except near the target, where DroNet sees the UGV.
         held = self._held_alarm(p)
-        p_go = p if self._near_target() else held
+        near = self._near_target()
+        p_go = p if near else held
         steer = coll.steering if isinstance(coll, CollisionRisk) else 0.0
         pad_ok = self._pad_streak >= self.s.pad_confirm_frames and isinstance(pad, LandingStatus)
         patience = self.s.coast_s if self.state == "approach" else self.s.target_lost_s
@@ -249,11 +250,11 @@ class Controller:
         elif self.state == "search" and target is not None:
             self._enter(now, "align")
         elif self.state in ("align", "approach") and target is None and lost:
-            hidden = self.s.avoid_when_lost and held >= self.s.avoid_enter_prob and not self._near_target()
+            hidden = self.s.avoid_when_lost and p_go >= self.s.avoid_enter_prob and not near
             self._enter(now, "avoid" if hidden else "search")
         elif self.state == "align" and target is not None and abs(target.heading_deg) <= self.s.align_deg:
             self._enter(now, "approach")
-        elif self.state == "approach" and p_go >= self.s.avoid_enter_prob and not self._near_target():
+        elif self.state == "approach" and p_go >= self.s.avoid_enter_prob and not near:
             self._enter(now, "avoid")
         elif (
             self.state == "approach"
@@ -476,10 +477,11 @@ class Controller:
     def _out(self, vx: float, vy: float, vz: float, yaw: float, why: str, seq: int) -> Command:
         s = self.s
         self._yaw_cmd_out = _clamp(yaw, s.max_yaw_rate_radps)
-        self._speed_out = math.hypot(_clamp(vx, s.max_vx_mps), _clamp(vy, s.max_vy_mps))
+        vx, vy = _clamp(vx, s.max_vx_mps), _clamp(vy, s.max_vy_mps)
+        self._speed_out = math.hypot(vx, vy)
         return Command(
-            _clamp(vx, s.max_vx_mps),
-            _clamp(vy, s.max_vy_mps),
+            vx,
+            vy,
             _clamp(vz, s.max_vz_mps),
             self._yaw_cmd_out,
             self.state,

@@ -169,9 +169,6 @@ class Node:
             logging.shutdown()
             os._exit(128 + signum)
         self._signalled = True
-        self._stop_now()
-
-    def _stop_now(self) -> None:
         self.stop.set()
         self.wake.set()
         # A stop must end the process even when a library call (the Zenoh teardown, say) never returns. First a

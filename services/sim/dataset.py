@@ -301,21 +301,14 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"--kinds: {exc}", file=sys.stderr)
             return 2
-    if a.open_share is not None:
-        if a.task != "collision" or not 0.0 <= a.open_share <= 1.0:
-            print("--open-share: a share in [0, 1], for --task collision only", file=sys.stderr)
+    for name in ("open_share", "ugv_below_share", "aligned_floor_share"):  # the collision task's draw shares
+        share = getattr(a, name)
+        if share is None:
+            continue
+        if a.task != "collision" or not 0.0 <= share <= 1.0:
+            print(f"--{name.replace('_', '-')}: a share in [0, 1], for --task collision only", file=sys.stderr)
             return 2
-        opts["open_share"] = a.open_share
-    if a.ugv_below_share is not None:
-        if a.task != "collision" or not 0.0 <= a.ugv_below_share <= 1.0:
-            print("--ugv-below-share: a share in [0, 1], for --task collision only", file=sys.stderr)
-            return 2
-        opts["ugv_below_share"] = a.ugv_below_share
-    if a.aligned_floor_share is not None:
-        if a.task != "collision" or not 0.0 <= a.aligned_floor_share <= 1.0:
-            print("--aligned-floor-share: a share in [0, 1], for --task collision only", file=sys.stderr)
-            return 2
-        opts["aligned_floor_share"] = a.aligned_floor_share
+        opts[name] = share
     summary = generate(out, a.frames, a.seed, cfg, a.task, a.workers, opts, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "task_options")}))
     return 0
