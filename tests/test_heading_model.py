@@ -15,6 +15,7 @@ from services.heading.baseline import Camera, baseline_heading_deg
 from services.heading.features import Normaliser, box_features
 from services.heading.model import PRESETS, ModelConfig, Predictor, TrainConfig
 from services.heading.synth import box_of, generate, ugv_corners, write
+from services.heading.tracker import iou_matrix
 from services.heading.train import fit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,6 +177,47 @@ def test_crop_model_trains_on_rendered_fixture(tmp_path: Path) -> None:
     model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=2, width=8)
     pred = model.predict(crops, rows.xyxy, rows)
     assert pred.shape == (60,) and np.isfinite(pred).all()
+
+
+def test_jittered_boxes_stay_in_the_image_near_the_truth_and_repeat_per_seed() -> None:
+    from services.heading import crop
+
+    rng = np.random.default_rng(0)
+    x1, y1 = rng.uniform(0, 560, 500), rng.uniform(0, 600, 500)
+    truth = np.stack([x1, y1, x1 + rng.uniform(5, 80, 500), y1 + rng.uniform(5, 40, 500)], axis=1)
+    size = np.full(500, 640.0)
+    a = crop.jitter(truth, size, size, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, crop.jitter(truth, size, size, np.random.default_rng(3)))
+    assert (a[:, 0] >= 0).all() and (a[:, 2] <= 642).all() and (a[:, 2] - a[:, 0] >= 2).all()
+    assert (a[:, 3] - a[:, 1] >= 2).all()
+    iou = np.diag(iou_matrix(truth, a))
+    assert 0.6 < np.median(iou) < 0.98 and (iou < 0.8).mean() > 0.1  # moved, some widened, still the same UGV
+    assert not np.allclose(a, crop.jitter(truth, size, size, np.random.default_rng(4)))
+
+
+def test_merged_pairs_give_the_union_box_to_the_row_that_fills_it() -> None:
+    from services.heading import crop
+    from services.heading.dataset import Rows
+
+    xyxy = np.array(
+        [
+            [100, 300, 300, 420],  # a near UGV ...
+            [250, 280, 330, 330],  # ... and a far one behind it: merged, the union goes to the near one
+            [400, 300, 500, 360],  # alone in its part of the frame
+            [100, 300, 300, 420],  # another frame: the same place as the first, but alone there
+        ],
+        float,
+    )
+    n = len(xyxy)
+    image = np.array(["a.png", "a.png", "a.png", "b.png"])
+    rows = Rows(np.arange(n), np.full(n, "train"), image, np.full(n, 640), np.full(n, 640), xyxy,
+                np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), {})  # fmt: skip
+    idx, union = crop.merged(rows)
+    assert idx.tolist() == [0]
+    np.testing.assert_allclose(union, [[100, 280, 330, 420]])
+    pair = rows.take(np.array([True, True, False, False]))
+    pair.xyxy[:] = [[100, 300, 200, 340], [180, 290, 280, 330]]  # two alike: the union fits neither at IoU 0.5
+    assert len(crop.merged(pair)[0]) == 0
 
 
 def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(

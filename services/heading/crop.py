@@ -81,6 +81,51 @@ def crops_for(
     return out
 
 
+def jitter(xyxy: np.ndarray, width: np.ndarray, height: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Truth boxes moved the way a detector's are: each edge by a few percent of the box (measured: edge error
+    std 0.02-0.05 of the box), and one box in five widened on one side by up to 80 % (a box that takes in the
+    roof rails, or a neighbour: merged boxes measured 0.5-0.7 wider). Trained on with the true heading, they
+    teach the network to find the UGV inside the crop instead of trusting the box."""
+    w, h = xyxy[:, 2] - xyxy[:, 0], xyxy[:, 3] - xyxy[:, 1]
+    out = xyxy + rng.normal(0.0, 0.04, xyxy.shape) * np.stack([w, h, w, h], axis=1)
+    wide = rng.random(len(xyxy)) < 0.2
+    grow = rng.uniform(0.0, 0.8, len(xyxy)) * w * wide
+    left = rng.random(len(xyxy)) < 0.5
+    out[:, 0] -= grow * left
+    out[:, 2] += grow * ~left
+    out[:, [0, 2]] = np.clip(out[:, [0, 2]], 0, width[:, None])
+    out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0, height[:, None])
+    # an edge pair that crossed keeps a box of at least 2 px
+    out[:, 2] = np.maximum(out[:, 2], out[:, 0] + 2)
+    out[:, 3] = np.maximum(out[:, 3], out[:, 1] + 2)
+    return out
+
+
+def merged(rows: Rows, min_iou: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """What a detector that merges two overlapping UGVs into one box draws: for each overlapping pair in a frame,
+    the union box and the row it would be matched to (the larger IoU with the union, at least `min_iou`; the
+    nearer UGV as a rule). Returns (row indices, (K, 4) union boxes). Trained on with that row's heading, they
+    teach the network which of two UGVs in one crop the box stands for."""
+    from services.heading.tracker import iou_matrix
+
+    idx: list[int] = []
+    boxes: list[np.ndarray] = []
+    order = np.argsort(rows.image, kind="stable")
+    starts = np.flatnonzero(np.r_[True, rows.image[order][1:] != rows.image[order][:-1]])
+    for group in np.split(order, starts[1:]):
+        for k, a in enumerate(group):
+            for b in group[k + 1 :]:
+                ba, bb = rows.xyxy[a], rows.xyxy[b]
+                if min(ba[2], bb[2]) <= max(ba[0], bb[0]) or min(ba[3], bb[3]) <= max(ba[1], bb[1]):
+                    continue  # no overlap: a detector has no reason to merge them
+                union = np.r_[np.minimum(ba[:2], bb[:2]), np.maximum(ba[2:], bb[2:])]
+                ia, ib = iou_matrix(union[None], np.stack([ba, bb]))[0]
+                if max(ia, ib) >= min_iou:
+                    idx.append(int(a if ia >= ib else b))
+                    boxes.append(union)
+    return np.asarray(idx, int), np.asarray(boxes, float).reshape(-1, 4)
+
+
 def build(n_box: int, width: int = 32) -> Any:
     import torch
     from torch import nn
@@ -238,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--width", type=int, default=32)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jitter", type=int, default=0, help="extra train copies of each truth box, moved (see jitter)")
+    p.add_argument("--merge", action="store_true", help="extra train rows: overlapping UGVs' union boxes (see merged)")
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     dirs = [d for d in args.data.split(",") if d]
@@ -262,6 +309,22 @@ def main(argv: list[str] | None = None) -> int:
             ok.append(matched_d)
             images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
             tags.append(np.full(len(part), source))
+        rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
+        for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
+            xyxy_j = jitter(part.xyxy, part.width, part.height, rng)
+            parts.append(part)
+            boxes.append(xyxy_j)
+            ok.append(np.ones(len(part), bool))
+            images.append(crops_for(part, d, xyxy_j, cache_dir=CACHE))
+            tags.append(np.full(len(part), "jitter"))
+        if args.merge:
+            idx, union = merged(part)
+            parts.append(part.take(idx))
+            boxes.append(union)
+            ok.append(np.ones(len(idx), bool))
+            images.append(crops_for(part.take(idx), d, union, cache_dir=CACHE))
+            tags.append(np.full(len(idx), "merged"))
+            log.info("%s: %d merged-pair rows", d, len(idx))
     rows, xyxy, matched, crops = concat(parts), np.concatenate(boxes), np.concatenate(ok), np.concatenate(images)
     tag = np.concatenate(tags)
     cam = camera if args.features in NEEDS_CAMERA else None
@@ -289,6 +352,8 @@ def main(argv: list[str] | None = None) -> int:
         "boxes": ",".join(sources),
         "data": dirs,
         "train_rows": int(tr.sum()),
+        "jitter": args.jitter,
+        "merge": args.merge,
     }
     for source in sources:
         for split in ("val", "test"):
