@@ -292,6 +292,15 @@ def main(argv: list[str] | None = None) -> int:
     if not sources or any(b not in ("truth", "detector") for b in sources):
         raise SystemExit(f"--boxes {args.boxes}: truth, detector, or both comma-separated")
     parts, boxes, ok, images, tags = [], [], [], [], []
+
+    def add(part: Rows, d: str, xyxy_d: np.ndarray, ok_d: np.ndarray, tag: str) -> None:
+        """One set of training rows: the rows, their boxes, which are usable, their crops and where they came from."""
+        parts.append(part)
+        boxes.append(xyxy_d)
+        ok.append(ok_d)
+        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
+        tags.append(np.full(len(part), tag))
+
     camera = None
     t0 = time.monotonic()
     for d in dirs:
@@ -303,27 +312,13 @@ def main(argv: list[str] | None = None) -> int:
         # With both sources each row appears twice: the detector's box teaches the model the box errors it
         # will see in service, the true box keeps rows the detector missed.
         for source in sources:
-            xyxy_d, matched_d = boxes_for(part, d, source, args.detector_weights)
-            parts.append(part)
-            boxes.append(xyxy_d)
-            ok.append(matched_d)
-            images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
-            tags.append(np.full(len(part), source))
+            add(part, d, *boxes_for(part, d, source, args.detector_weights), source)
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
         for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
-            xyxy_j = jitter(part.xyxy, part.width, part.height, rng)
-            parts.append(part)
-            boxes.append(xyxy_j)
-            ok.append(np.ones(len(part), bool))
-            images.append(crops_for(part, d, xyxy_j, cache_dir=CACHE))
-            tags.append(np.full(len(part), "jitter"))
+            add(part, d, jitter(part.xyxy, part.width, part.height, rng), np.ones(len(part), bool), "jitter")
         if args.merge:
             idx, union = merged(part)
-            parts.append(part.take(idx))
-            boxes.append(union)
-            ok.append(np.ones(len(idx), bool))
-            images.append(crops_for(part.take(idx), d, union, cache_dir=CACHE))
-            tags.append(np.full(len(idx), "merged"))
+            add(part.take(idx), d, union, np.ones(len(idx), bool), "merged")
             log.info("%s: %d merged-pair rows", d, len(idx))
     rows, xyxy, matched, crops = concat(parts), np.concatenate(boxes), np.concatenate(ok), np.concatenate(images)
     tag = np.concatenate(tags)
