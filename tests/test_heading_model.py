@@ -220,6 +220,21 @@ def test_merged_pairs_give_the_union_box_to_the_row_that_fills_it() -> None:
     assert len(crop.merged(pair)[0]) == 0
 
 
+def test_hard_rows_are_the_clean_partly_hidden_ones() -> None:
+    from services.heading import crop
+    from services.heading.dataset import Rows
+
+    n = 5
+    occluded = np.array([False, False, True, False, False])  # the sim flagged the third: left out anyway
+    cut = np.array([False, False, False, False, True])
+    rows = Rows(np.arange(n), np.full(n, "train"), np.full(n, "a.png"), np.full(n, 640), np.full(n, 640),
+                np.tile([10.0, 10.0, 50.0, 40.0], (n, 1)), np.zeros(n), occluded, cut,
+                {"visible_frac": np.array([1.0, 0.6, 0.3, 0.79, 0.5])})  # fmt: skip
+    assert crop.hard_rows(rows).tolist() == [False, True, False, True, False]
+    rows.extra.clear()  # an older dataset without visible_frac: nothing is hard
+    assert not crop.hard_rows(rows).any()
+
+
 def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

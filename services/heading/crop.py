@@ -29,6 +29,7 @@ from services.heading.model import ModelConfig
 log = logging.getLogger("heading.crop")
 SIZE = 48
 PAD = 0.15  # context around the box, as a share of its size
+HARD_VISIBLE = 0.8  # see hard_rows
 CACHE = Path("runs/heading_crop_cache")  # crops are keyed by dataset path and boxes
 
 
@@ -124,6 +125,17 @@ def merged(rows: Rows, min_iou: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
                     idx.append(int(a if ia >= ib else b))
                     boxes.append(union)
     return np.asarray(idx, int), np.asarray(boxes, float).reshape(-1, 4)
+
+
+def hard_rows(rows: Rows) -> np.ndarray:
+    """Rows of UGVs partly hidden behind something nearer yet not flagged (visible share HARD_VISIBLE down to the
+    sim's occlusion flag): their box is the visible part only, so its centre is off the UGV's. They are 5-8 % of
+    the rows and held the largest errors (seed 25, truth boxes: 0.76 and 0.75 deg at visible share 0.55-0.59);
+    all False for a dataset without visible_frac."""
+    vf = rows.extra.get("visible_frac")
+    if vf is None:
+        return np.zeros(len(rows), bool)
+    return rows.clean & (vf < HARD_VISIBLE)
 
 
 def build(n_box: int, width: int = 32) -> Any:
@@ -285,6 +297,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jitter", type=int, default=0, help="extra train copies of each truth box, moved (see jitter)")
     p.add_argument("--merge", action="store_true", help="extra train rows: overlapping UGVs' union boxes (see merged)")
+    p.add_argument(
+        "--hard",
+        type=int,
+        default=0,
+        help=f"extra jittered train copies of partly hidden UGVs (visible share under {HARD_VISIBLE}, see hard_rows)",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     dirs = [d for d in args.data.split(",") if d]
@@ -316,6 +334,11 @@ def main(argv: list[str] | None = None) -> int:
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
         for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
             add(part, d, jitter(part.xyxy, part.width, part.height, rng), np.ones(len(part), bool), "jitter")
+        hard = hard_rows(part)
+        for _ in range(args.hard):
+            add(part.take(hard), d, jitter(part.xyxy[hard], part.width[hard], part.height[hard], rng), hard[hard], "hard")
+        if args.hard:
+            log.info("%s: %d partly hidden rows, %d extra copies each", d, int(hard.sum()), args.hard)
         if args.merge:
             idx, union = merged(part)
             add(part.take(idx), d, union, np.ones(len(idx), bool), "merged")
@@ -349,6 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         "train_rows": int(tr.sum()),
         "jitter": args.jitter,
         "merge": args.merge,
+        "hard": args.hard,
     }
     for source in sources:
         for split in ("val", "test"):

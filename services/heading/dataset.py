@@ -98,6 +98,7 @@ def load_rows(data_dir: str | Path) -> Rows:
         "uav_z",
         "pitch_deg",
         "episode",
+        "visible_frac",
     ):
         if key in records[0]:
             extra[key] = np.array([float(r[key]) for r in records])
