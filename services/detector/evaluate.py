@@ -24,6 +24,7 @@ from services.detector.data import YoloDataset, list_split, read_gray, read_labe
 from services.detector.infer import Detector, nms_postprocess
 from services.detector.metrics import DetectionMetrics, box_iou, evaluate
 from services.detector.refine import DEFAULT_REFINE, RefineConfig
+from services.detector.split import DEFAULT_SPLIT
 
 
 def validate(
@@ -99,12 +100,21 @@ def run_eval(
     threads: int,
     limit: int | None = None,
     refine: RefineConfig | None = DEFAULT_REFINE,
+    split_merged: bool = True,
 ) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
         raise FileNotFoundError(f"no images for split {split!r} under {data}/images")
     det = Detector(
-        weights, backend=backend, threads=threads, imgsz=imgsz, conf=0.001, iou=0.6, max_det=100, refine=refine
+        weights,
+        backend=backend,
+        threads=threads,
+        imgsz=imgsz,
+        conf=0.001,
+        iou=0.6,
+        max_det=100,
+        refine=refine,
+        split=DEFAULT_SPLIT if split_merged else None,
     )
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
@@ -143,6 +153,7 @@ def run_eval(
         "ms_p50": round(float(np.median(times)), 2),
         "imgsz": det.imgsz,
         "refine": refine is not None,
+        "split_merged": split_merged,
         "backend": det.backend,
         "threads": threads,
         "weights": str(det.weights),
@@ -167,6 +178,12 @@ def main(argv: list[str]) -> int:
         help="second pass on a full-resolution crop around each box with score >= --refine-conf (default: on)",
     )
     p.add_argument("--refine-conf", type=float, default=RefineConfig.conf)
+    p.add_argument(
+        "--split-merged",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="split a box that spans two overlapping UGVs into the two it suppressed (split.py; default: on)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     if a.backend == "torch":
@@ -174,7 +191,7 @@ def main(argv: list[str]) -> int:
 
         torch.set_num_threads(a.threads)
     cfg = RefineConfig(conf=a.refine_conf) if a.refine else None
-    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg)
+    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, a.split_merged)
     if a.json:
         print(json.dumps(res))
     else:

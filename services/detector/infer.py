@@ -20,6 +20,7 @@ from services.common.checkpoint import load_checkpoint as common_load
 from services.detector.data import letterbox
 from services.detector.model import YOLO, ModelConfig
 from services.detector.refine import DEFAULT_REFINE, RefineConfig, refine
+from services.detector.split import DEFAULT_SPLIT, SplitConfig, split_merged
 
 log = logging.getLogger(__name__)
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -80,9 +81,15 @@ def nms(boxes: np.ndarray, iou: float, max_det: int) -> np.ndarray:
 
 
 def nms_postprocess(
-    pred: np.ndarray, conf: float = 0.25, iou: float = 0.45, max_det: int = 300, max_nms: int = 3000
+    pred: np.ndarray,
+    conf: float = 0.25,
+    iou: float = 0.45,
+    max_det: int = 300,
+    max_nms: int = 3000,
+    split: SplitConfig | None = None,
 ) -> list[np.ndarray]:
-    """pred (B, N, 5+nc) decoded network output -> per image (n, 6) x1, y1, x2, y2, score, class (input px)."""
+    """pred (B, N, 5+nc) decoded network output -> per image (n, 6) x1, y1, x2, y2, score, class (input px).
+    `split`: boxes spanning two overlapping UGVs are replaced by the two (split.py); None: plain NMS."""
     out = []
     nc = pred.shape[2] - 5
     for p in pred:
@@ -103,6 +110,8 @@ def nms_postprocess(
         idx = nms(
             xyxy + (cls * 8192.0)[:, None], iou, max_det
         )  # class offset: boxes of different classes never overlap
+        if split is not None and nc == 1:
+            idx = split_merged(xyxy, score, idx, iou, split)[:max_det]
         out.append(np.c_[xyxy[idx], score[idx], cls[idx]].astype(np.float32))
     return out
 
@@ -122,8 +131,10 @@ class Detector:
         max_det: int = 300,
         spin_wait: bool = True,
         refine: RefineConfig | None = DEFAULT_REFINE,
+        split: SplitConfig | None = DEFAULT_SPLIT,
     ) -> None:
         self.conf, self.iou, self.max_det = conf, iou, max_det
+        self.split = split  # merged boxes of two overlapping UGVs split in two (split.py); None: plain NMS
         self.refine = refine  # the second pass on full-resolution crops (refine.py); None: first pass only
         self.spin_wait = spin_wait
         weights = Path(weights) if weights else None
@@ -184,7 +195,7 @@ class Detector:
             return []
         imgs = [cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if im.ndim == 3 else im for im in imgs]
         batch, geo = self.preprocess(imgs)
-        dets = nms_postprocess(self.forward(batch), self.conf, self.iou, self.max_det)
+        dets = nms_postprocess(self.forward(batch), self.conf, self.iou, self.max_det, split=self.split)
         out = []
         for d, (r, (px, py)), img in zip(dets, geo, imgs, strict=True):
             d = d.copy()

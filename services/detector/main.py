@@ -28,6 +28,7 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
     """The detector, or None with the reason: the service then publishes valid=False Detections."""
     try:
         from services.detector.infer import Detector
+        from services.detector.split import DEFAULT_SPLIT
 
         det = Detector(
             s.weights or None,
@@ -38,6 +39,7 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
             iou=s.iou,
             spin_wait=s.spin_wait,
             refine=refine_config(s),
+            split=DEFAULT_SPLIT if s.split_merged else None,
         )
         if det.backend == "torch":
             import torch

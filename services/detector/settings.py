@@ -25,6 +25,9 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # CPU. Off in the live service by default; `eval detector` and `eval heading` measure with it on.
     refine: bool = False
     refine_conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
+    # A box spanning two overlapping UGVs is replaced by the two boxes it suppressed (split.py): costs a few
+    # array operations per kept box.
+    split_merged: bool = True
     fleet: bool = False  # take every vehicle's C1 frames (a ground station), newest per vehicle, batched
     max_batch: Annotated[int, Meta(ge=1, le=64)] = 8
     frame_max_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 1.0

@@ -109,13 +109,15 @@ class Stack:
         from services.detector.infer import DEFAULT_ONNX, Detector
         from services.detector.main import refine_config
         from services.detector.settings import DetectorSettings
+        from services.detector.split import DEFAULT_SPLIT
         from services.runtime.settings import build_settings
 
         path = self.weights.get("detector")
         if path is None and not DEFAULT_ONNX.exists():
             raise FileNotFoundError(f"no shipped detector weights at {DEFAULT_ONNX}")
         # As the service runs it: the second pass only where its settings turn it on (UAVUGV_DETECTOR_REFINE).
-        return Detector(path, threads=1, refine=refine_config(build_settings(DetectorSettings, "detector", {})))
+        s = build_settings(DetectorSettings, "detector", {})
+        return Detector(path, threads=1, refine=refine_config(s), split=DEFAULT_SPLIT if s.split_merged else None)
 
     def _load_heading(self) -> Any:
         from services.heading.core import SHIPPED, HeadingCore, crop_path

@@ -31,7 +31,9 @@ def detect_images(data_dir: str | Path, images: list[str], weights: str | None) 
     det = Detector(weights)
     # The weights' content, not only their path: new weights exported over the shipped file must not meet old boxes.
     digest = hashlib.sha1(Path(det.weights).read_bytes()).hexdigest()
-    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{len(images)}".encode()).hexdigest()[:16]
+    key = hashlib.sha1(
+        f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{det.split}|{len(images)}".encode()
+    ).hexdigest()[:16]
     cache = CACHE / f"{key}.json"
     if cache.exists():
         return dict(json.loads(cache.read_text()))
