@@ -336,7 +336,13 @@ def main(argv: list[str] | None = None) -> int:
             add(part, d, jitter(part.xyxy, part.width, part.height, rng), np.ones(len(part), bool), "jitter")
         hard = hard_rows(part)
         for _ in range(args.hard):
-            add(part.take(hard), d, jitter(part.xyxy[hard], part.width[hard], part.height[hard], rng), hard[hard], "hard")
+            add(
+                part.take(hard),
+                d,
+                jitter(part.xyxy[hard], part.width[hard], part.height[hard], rng),
+                hard[hard],
+                "hard",
+            )
         if args.hard:
             log.info("%s: %d partly hidden rows, %d extra copies each", d, int(hard.sum()), args.hard)
         if args.merge:
