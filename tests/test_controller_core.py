@@ -130,7 +130,7 @@ def test_align_to_approach_within_threshold_then_speed_follows_dronet() -> None:
 
 
 def test_approach_drifts_sideways_by_dronet_steering_times_probability() -> None:
-    sim = Sim(align_deg=1.0, approach_steer_mps=1.0)
+    sim = Sim(align_deg=1.0, approach_steer_mps=1.0, drift_hold_m=0.0)
     sim.step(targets=((1, 0.0, 0.01),))
     cmd = sim.step(targets=((1, 0.0, 0.01),), p=0.4, steer=0.5)
     assert cmd.state == "approach" and cmd.vy_mps == pytest.approx(1.0 * 0.4 * 0.5)  # left, away from the body
@@ -142,6 +142,24 @@ def test_approach_drifts_sideways_by_dronet_steering_times_probability() -> None
     # Aligning, the UAV turns in place: no drift.
     sim = Sim(align_deg=1.0, approach_steer_mps=1.0)
     assert sim.step(targets=((1, 20.0, 0.01),), p=0.4, steer=0.5).vy_mps == 0.0
+
+
+def test_approach_drift_is_held_and_fades_over_drift_hold_m() -> None:
+    # An obstacle read ahead-left (p 0.4, steering -0.5: drift right) then slides out of view (p 0): the drift
+    # goes on until the UAV has flown drift_hold_m (at 0.8 m/s, 1 m is 1.25 s: 37 frames at 30 Hz).
+    sim = Sim(align_deg=1.0, approach_steer_mps=1.0, drift_hold_m=1.0, approach_vx_mps=0.8, speed_alpha=1.0)
+    sim.step(targets=((1, 0.0, 0.01),))
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.4, steer=-0.5).vy_mps == pytest.approx(-0.2)
+    drifts = [sim.step(targets=((1, 0.0, 0.01),), p=0.0, steer=0.1).vy_mps for _ in range(60)]
+    held = sum(d == pytest.approx(-0.2) for d in drifts)
+    assert 30 <= held <= 40 and drifts[:held] == [pytest.approx(-0.2)] * held and set(drifts[held:]) == {0.0}
+    # After the hold a new reading counts as it is; one on the other side replaces the memory at once.
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.2, steer=-0.5).vy_mps == pytest.approx(-0.1)
+    assert sim.step(targets=((1, 0.0, 0.01),), p=0.2, steer=0.5).vy_mps == pytest.approx(0.1)
+    # A realign ends the approach and its memory.
+    sim.step(targets=((1, 20.0, 0.01),), p=0.4, steer=-0.5)
+    sim.run(60, targets=((1, 0.0, 0.01),))
+    assert sim.ctl.state == "approach" and sim.step(targets=((1, 0.0, 0.01),)).vy_mps == 0.0
 
 
 def test_approach_speed_is_low_pass_filtered() -> None:

@@ -89,6 +89,7 @@ class Controller:
         self._speed_out = 0.0
         self._flown_m = 0.0
         self._alarm: tuple[float, float, float] | None = None
+        self._drift: tuple[float, float] | None = None  # the held p_coll × steering and where it was read (flown)
 
     def configure(self, settings: ControllerSettings) -> None:
         """Apply new settings live; the state and the filters carry on."""
@@ -184,6 +185,19 @@ class Controller:
             self._alarm = None
             return p
         return max(p, level)
+
+    def _held_drift(self, drift: float) -> float:
+        """p_coll × steering, or the strongest one read within the last drift_hold_m flown: DroNet stops seeing an
+        obstacle as it slides out of C1's view at the side, well before the UAV has passed it."""
+        hold = self.s.drift_hold_m
+        if hold <= 0.0:
+            return drift
+        if self._drift is not None and self._flown_m - self._drift[1] < hold:
+            held = self._drift[0]
+            if abs(held) > abs(drift) and _sign(held) == _sign(drift) or abs(drift) < 0.02:
+                return held
+        self._drift = (drift, self._flown_m)
+        return drift
 
     def _slipped_away(self, est: Message | None, now: float) -> bool:
         """The locked target is missing from the estimate, last seen within coast_s."""
@@ -368,7 +382,7 @@ class Controller:
         # Approaching, drift sideways by DroNet's steering weighted by its probability: a pillar at 0.3-0.4 held
         # p below the avoid level with steering +0.45 for 2 s, and the UAV, flying straight at the UGV, clipped
         # it with its side (seed 270184 of world 270000). The yaw still faces the target.
-        vy = self.s.approach_steer_mps * p * steer if self.state == "approach" else 0.0
+        vy = self.s.approach_steer_mps * self._held_drift(p * steer) if self.state == "approach" else 0.0
         if target is None:  # lost (e.g. the UGV slips under C1 at the end of the approach): coast straight on
             vx = self._approach_vx(p, 1.0) if self.state == "approach" else 0.0
             return self._fly(dt, vx, vy, 0.0, 0.0, "target lost", seq)
@@ -506,6 +520,7 @@ class Controller:
         self.state = state
         self._entered_s = now
         self._clear_since = None
+        self._drift = None  # a held drift is the approach's own: an avoid or a realign reads the scene anew
         # An avoid soon after the last one keeps its side (avoid_side_keep_s); any other starts afresh.
         left = self._avoid_left_s
         self._avoid_side_chosen = state == "avoid" and left is not None and now - left <= self.s.avoid_side_keep_s

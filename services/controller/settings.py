@@ -94,6 +94,12 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     approach_far_vx_mps: Speed = 1.0
     far_target_area: Prob = 0.01
     approach_steer_mps: Speed = 1.0  # sideways speed while approaching: this × p_coll × DroNet's steering (0: off)
+    # The strongest p_coll × steering of the approach is held until the UAV has flown drift_hold_m since (0: off;
+    # 2.5 m is about the far end of DroNet's corridor, so an obstacle seen there has been passed), so the drift
+    # away from an obstacle goes on after it leaves C1's view at the side. Seed 470099 of world 470000: a box 2 m
+    # ahead-left read p 0.45, steering -0.44, then p 0.00 from 1.4 m on as it slid to the edge of the view; the
+    # drift stopped, the UAV yawed left after its target and clipped the box.
+    drift_hold_m: Annotated[float, Meta(ge=0.0, le=5.0)] = 2.5
     heading_slowdown_deg: Annotated[float, Meta(gt=0.0, le=180.0)] = 10.0  # speed × max(0, 1 − |err|/this)
     speed_alpha: Alpha = 0.3
     # Near the end of an approach the UGV fills the bottom of C1, and DroNet reads it (and, once an alarm is up,
