@@ -140,9 +140,15 @@ def test_train_then_eval_prints_every_key(tmp_path: Path) -> None:
         "--json",
         "--plots",
         str(tmp_path / "plots"),
+        "--worst",
+        "3",
     )
     report = json.loads(out)
     entry = report["all"]
+    worst = entry["worst"]
+    assert len(worst) == 3 and abs(worst[0]["error_deg"]) == pytest.approx(entry["max_abs_deg"], abs=1e-4)
+    assert abs(worst[0]["error_deg"]) >= abs(worst[1]["error_deg"]) >= abs(worst[2]["error_deg"])
+    assert worst[0]["iou"] == 1.0 and worst[0]["box"] == worst[0]["true_box"]  # truth boxes
     for key in ("mse_deg2", "mae_deg", "rmse_deg", "max_abs_deg", "n", "occluded", "cut_off", "missed"):
         assert key in entry, key
     for key in ("mse_deg2", "mae_deg", "rmse_deg", "max_abs_deg", "n"):

@@ -2,8 +2,9 @@
 
 Prints one JSON object: per evaluated split (`val`, `test` or `all`) the network's mse_deg2 / mae_deg /
 rmse_deg / max_abs_deg / n, the baseline's under `baseline`, the rows left out (`occluded`, `cut_off`) and, with
-detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`). It also draws the paper's
-two figures for the first split: absolute error across the set, and predicted against true.
+detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`); with `--worst N`, the N rows
+with the largest errors (`worst`). It also draws the paper's two figures for the first split: absolute error
+across the set, and predicted against true.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def evaluate(
     fov_deg: float = 60.0,
     pitch_deg: float = 20.0,
     plots: Path | None = None,
+    worst: int = 0,
 ) -> dict[str, Any]:
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
@@ -87,10 +89,38 @@ def evaluate(
             err = np.abs(mean - true)
             entry["mean_std_deg"] = float(std.mean()) if std.size else float("nan")
             entry["within_2std"] = float(np.mean(err <= 2 * std)) if std.size else float("nan")
+        if worst > 0:
+            entry["worst"] = worst_rows(rows, xyxy, keep, mean, worst)
         report[split] = entry
         if plots is not None and split == ("test" if "test" in splits else splits[0]):
             report["plots"] = draw(plots, split, mean, true)
     return report
+
+
+def worst_rows(rows: Rows, xyxy: np.ndarray, keep: np.ndarray, pred: np.ndarray, n: int) -> list[dict[str, Any]]:
+    """The n rows with the largest errors, with what tells why: the box used against the true box (their IoU:
+    a low one is a detector box that takes in a neighbour or misses part of the UGV), how much of the UGV is
+    visible, and how far off it is."""
+    from services.heading.tracker import iou_matrix
+
+    idx = np.flatnonzero(keep)
+    err = pred - rows.heading_deg[idx]
+    out = []
+    for k in np.argsort(-np.abs(err), kind="stable")[:n]:
+        i = int(idx[k])
+        row: dict[str, Any] = {
+            "image": str(rows.image[i]),
+            "error_deg": round(float(err[k]), 4),
+            "true_deg": round(float(rows.heading_deg[i]), 4),
+            "box": [round(float(v), 1) for v in xyxy[i]],
+            "true_box": [round(float(v), 1) for v in rows.xyxy[i]],
+            "iou": round(float(iou_matrix(xyxy[i : i + 1], rows.xyxy[i : i + 1])[0, 0]), 3),
+        }
+        for key in ("visible_frac", "distance_m"):
+            if key in rows.extra:
+                row[key] = round(float(rows.extra[key][i]), 4)
+        out.append(row)
+    return out
 
 
 def row_cameras(rows: Rows, camera: Camera) -> list[Camera] | None:
@@ -142,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--split", choices=["test", "val", "all", "val+test"], default="val+test")
     p.add_argument("--plots", default="runs/heading_eval", help="folder for the PNGs ('' for none)")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
+    p.add_argument("--worst", type=int, default=0, help="list the N rows with the largest errors per split")
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
     weights = Path(args.weights) if args.weights else default_weights()
@@ -156,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         args.fov_deg,
         args.pitch_deg,
         Path(args.plots) if args.plots else None,
+        args.worst,
     )
     report["weights"] = str(weights)
     print(json.dumps(report))
