@@ -192,11 +192,12 @@ class Controller:
         hold = self.s.drift_hold_m
         if hold <= 0.0:
             return drift
+        small = abs(drift) < 0.02  # DroNet's noise floor: nothing to steer by, nor to remember
         if self._drift is not None and self._flown_m - self._drift[1] < hold:
             held = self._drift[0]
-            if abs(held) > abs(drift) and _sign(held) == _sign(drift) or abs(drift) < 0.02:
+            if abs(held) > abs(drift) and _sign(held) == _sign(drift) or small:
                 return held
-        self._drift = (drift, self._flown_m)
+        self._drift = None if small else (drift, self._flown_m)
         return drift
 
     def _slipped_away(self, est: Message | None, now: float) -> bool:
