@@ -27,7 +27,7 @@ class SplitConfig:
 DEFAULT_SPLIT = SplitConfig()
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _iou(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """IoU of one xyxy box `a` with each row of `b`, and the share of each `b` inside `a`."""
     w = (np.minimum(a[2], b[:, 2]) - np.maximum(a[0], b[:, 0])).clip(0)
     h = (np.minimum(a[3], b[:, 3]) - np.maximum(a[1], b[:, 1])).clip(0)
