@@ -53,3 +53,13 @@ def test_nms_postprocess_splits_only_when_asked() -> None:
     out = nms_postprocess(pred, 0.25, 0.45, split=DEFAULT_SPLIT)[0]
     np.testing.assert_allclose(out[:, :4], [LEFT, RIGHT], atol=1e-3)
     np.testing.assert_allclose(out[:, 4], [0.83, 0.76], atol=1e-6)
+
+
+def test_the_service_setting_turns_the_split_off() -> None:
+    from services.detector.main import load_model
+    from services.detector.settings import DetectorSettings
+    from services.runtime.settings import build_settings
+
+    on, _ = load_model(build_settings(DetectorSettings, "detector", {}))
+    off, _ = load_model(build_settings(DetectorSettings, "detector", {"split_merged": False}))
+    assert getattr(on, "split", None) == DEFAULT_SPLIT and off is not None and getattr(off, "split", 0) is None
