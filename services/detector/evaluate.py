@@ -24,7 +24,7 @@ from services.detector.data import YoloDataset, list_split, read_gray, read_labe
 from services.detector.infer import Detector, nms_postprocess
 from services.detector.metrics import DetectionMetrics, box_iou, evaluate
 from services.detector.refine import DEFAULT_REFINE, RefineConfig
-from services.detector.split import DEFAULT_SPLIT
+from services.detector.split import DEFAULT_SPLIT, SplitConfig
 
 
 def validate(
@@ -100,7 +100,7 @@ def run_eval(
     threads: int,
     limit: int | None = None,
     refine: RefineConfig | None = DEFAULT_REFINE,
-    split_merged: bool = True,
+    split_merged: SplitConfig | None = DEFAULT_SPLIT,
 ) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
@@ -114,7 +114,7 @@ def run_eval(
         iou=0.6,
         max_det=100,
         refine=refine,
-        split=DEFAULT_SPLIT if split_merged else None,
+        split=split_merged,
     )
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
@@ -153,7 +153,7 @@ def run_eval(
         "ms_p50": round(float(np.median(times)), 2),
         "imgsz": det.imgsz,
         "refine": refine is not None,
-        "split_merged": split_merged,
+        "split_merged": split_merged is not None,
         "backend": det.backend,
         "threads": threads,
         "weights": str(det.weights),
@@ -191,7 +191,8 @@ def main(argv: list[str]) -> int:
 
         torch.set_num_threads(a.threads)
     cfg = RefineConfig(conf=a.refine_conf) if a.refine else None
-    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, a.split_merged)
+    merged = DEFAULT_SPLIT if a.split_merged else None
+    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged)
     if a.json:
         print(json.dumps(res))
     else:

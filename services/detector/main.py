@@ -13,6 +13,7 @@ from services.runtime import Node, Publisher, load_settings
 
 if TYPE_CHECKING:
     from services.detector.refine import RefineConfig
+    from services.detector.split import SplitConfig
 
 log = logging.getLogger("detector")
 
@@ -24,11 +25,17 @@ def refine_config(s: DetectorSettings) -> RefineConfig | None:
     return RefineConfig(conf=s.refine_conf) if s.refine else None
 
 
+def split_config(s: DetectorSettings) -> SplitConfig | None:
+    """The merged-box split as the settings ask for it: the default SplitConfig, or None when `split_merged` is off."""
+    from services.detector.split import DEFAULT_SPLIT
+
+    return DEFAULT_SPLIT if s.split_merged else None
+
+
 def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
     """The detector, or None with the reason: the service then publishes valid=False Detections."""
     try:
         from services.detector.infer import Detector
-        from services.detector.split import DEFAULT_SPLIT
 
         det = Detector(
             s.weights or None,
@@ -39,7 +46,7 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
             iou=s.iou,
             spin_wait=s.spin_wait,
             refine=refine_config(s),
-            split=DEFAULT_SPLIT if s.split_merged else None,
+            split=split_config(s),
         )
         if det.backend == "torch":
             import torch

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.detector.metrics import box_iou
+
 
 @dataclass(frozen=True)
 class SplitConfig:
@@ -27,35 +29,32 @@ class SplitConfig:
 DEFAULT_SPLIT = SplitConfig()
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """IoU of one xyxy box `a` with each row of `b`, and the share of each `b` inside `a`."""
+def _inside(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The share of each xyxy box in `b` (M, 4) that lies inside the box `a` (4,)."""
     w = (np.minimum(a[2], b[:, 2]) - np.maximum(a[0], b[:, 0])).clip(0)
     h = (np.minimum(a[3], b[:, 3]) - np.maximum(a[1], b[:, 1])).clip(0)
-    inter = w * h
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = (a[2] - a[0]) * (a[3] - a[1]) + area_b - inter
-    return inter / (union + 1e-9), inter / (area_b + 1e-9)
+    return w * h / ((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]) + 1e-9)
 
 
 def split_merged(xyxy: np.ndarray, score: np.ndarray, keep: np.ndarray, iou: float, cfg: SplitConfig) -> np.ndarray:
     """Indices into score-sorted candidates `xyxy`/`score` after NMS kept `keep` at `iou`: each merged box
     replaced by its two parts, still sorted by score."""
-    kept = set(int(k) for k in keep)
+    overlap = box_iou(xyxy[keep], xyxy)  # every kept box against every candidate, once
+    free = np.ones(len(xyxy), bool)
+    free[keep] = False  # a part must be a box NMS dropped
     out: list[int] = []
-    for k in keep:
-        ov, inside = _iou(xyxy[k], xyxy)
-        part = (ov > iou) & (ov <= cfg.part_iou) & (inside >= cfg.inside)
-        cand = np.flatnonzero(part & (score >= cfg.ratio * score[k]))
-        cand = np.array([c for c in cand if int(c) not in kept], np.int64)
-        a, b = _distinct_pair(xyxy, cand, iou)
+    for row, k in enumerate(keep):
+        ov = overlap[row]
+        part = free & (ov > iou) & (ov <= cfg.part_iou) & (_inside(xyxy[k], xyxy) >= cfg.inside)
+        a, b = _distinct_pair(xyxy, np.flatnonzero(part & (score >= cfg.ratio * score[k])), iou)
         if a < 0:
             out.append(int(k))
             continue
         union = np.r_[np.minimum(xyxy[a, :2], xyxy[b, :2]), np.maximum(xyxy[a, 2:], xyxy[b, 2:])]
         # A part that another kept box, about as confident, already stands for is no new UGV.
         rivals = [int(j) for j in keep if j != k and score[j] >= cfg.ratio * score[k]]
-        clash = bool(rivals) and max(_iou(xyxy[i], xyxy[rivals])[0].max() for i in (a, b)) > iou
-        if _iou(xyxy[k], union[None])[0][0] >= cfg.cover and not clash:
+        clash = bool(rivals) and box_iou(xyxy[[a, b]], xyxy[rivals]).max() > iou
+        if box_iou(xyxy[k][None], union[None])[0, 0] >= cfg.cover and not clash:
             out += [a, b]
         else:
             out.append(int(k))
@@ -67,6 +66,5 @@ def _distinct_pair(xyxy: np.ndarray, cand: np.ndarray, iou: float) -> tuple[int,
     if len(cand) < 2:
         return -1, -1
     first = int(cand[0])  # candidates are sorted by score
-    ov, _ = _iou(xyxy[first], xyxy[cand[1:]])
-    rest = cand[1:][ov <= iou]
+    rest = cand[1:][box_iou(xyxy[first][None], xyxy[cand[1:]])[0] <= iou]
     return (first, int(rest[0])) if len(rest) else (-1, -1)

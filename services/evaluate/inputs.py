@@ -107,9 +107,8 @@ class Stack:
     # --- model loaders (each raises when its service has no usable model yet)
     def _load_detector(self) -> Any:
         from services.detector.infer import DEFAULT_ONNX, Detector
-        from services.detector.main import refine_config
+        from services.detector.main import refine_config, split_config
         from services.detector.settings import DetectorSettings
-        from services.detector.split import DEFAULT_SPLIT
         from services.runtime.settings import build_settings
 
         path = self.weights.get("detector")
@@ -117,7 +116,7 @@ class Stack:
             raise FileNotFoundError(f"no shipped detector weights at {DEFAULT_ONNX}")
         # As the service runs it: the second pass only where its settings turn it on (UAVUGV_DETECTOR_REFINE).
         s = build_settings(DetectorSettings, "detector", {})
-        return Detector(path, threads=1, refine=refine_config(s), split=DEFAULT_SPLIT if s.split_merged else None)
+        return Detector(path, threads=1, refine=refine_config(s), split=split_config(s))
 
     def _load_heading(self) -> Any:
         from services.heading.core import SHIPPED, HeadingCore, crop_path

@@ -334,17 +334,11 @@ def main(argv: list[str] | None = None) -> int:
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
         for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
             add(part, d, jitter(part.xyxy, part.width, part.height, rng), np.ones(len(part), bool), "jitter")
-        hard = hard_rows(part)
+        hard = part.take(hard_rows(part))
         for _ in range(args.hard):
-            add(
-                part.take(hard),
-                d,
-                jitter(part.xyxy[hard], part.width[hard], part.height[hard], rng),
-                hard[hard],
-                "hard",
-            )
+            add(hard, d, jitter(hard.xyxy, hard.width, hard.height, rng), np.ones(len(hard), bool), "hard")
         if args.hard:
-            log.info("%s: %d partly hidden rows, %d extra copies each", d, int(hard.sum()), args.hard)
+            log.info("%s: %d partly hidden rows, %d extra copies each", d, len(hard), args.hard)
         if args.merge:
             idx, union = merged(part)
             add(part.take(idx), d, union, np.ones(len(idx), bool), "merged")
