@@ -195,7 +195,7 @@ class Controller:
         small = abs(drift) < 0.02  # DroNet's noise floor: nothing to steer by, nor to remember
         if self._drift is not None and self._flown_m - self._drift[1] < hold:
             held = self._drift[0]
-            if abs(held) > abs(drift) and _sign(held) == _sign(drift) or small:
+            if small or (abs(held) > abs(drift) and _sign(held) == _sign(drift)):
                 return held
         self._drift = None if small else (drift, self._flown_m)
         return drift
