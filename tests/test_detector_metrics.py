@@ -152,3 +152,12 @@ def test_flags_come_from_the_sims_frames_csv(tmp_path: Path) -> None:
     assert flagged(image.parent / "000002.png", np.zeros((0, 4))).tolist() == []  # a frame without UGVs
     (tmp_path / "other" / "images" / "test").mkdir(parents=True)
     assert flagged(tmp_path / "other" / "images" / "test" / "x.png", labels) is None  # no frames.csv
+
+
+def test_overlapping_marks_both_boxes_of_a_pair() -> None:
+    from services.detector.evaluate import overlapping
+
+    gt = np.array([[0, 0, 10, 10], [5, 0, 15, 10], [40, 40, 50, 50]], float)  # first two: IoU 1/3
+    assert overlapping(gt).tolist() == [True, True, False]
+    assert overlapping(gt, min_iou=0.5).tolist() == [False, False, False]
+    assert overlapping(gt[:1]).tolist() == [False]

@@ -91,6 +91,16 @@ def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
     return np.array([rows[b][4] for b in best], bool) & (iou.max(1) > 0.5)
 
 
+def overlapping(gt_xyxy: np.ndarray, min_iou: float = 0.1) -> np.ndarray:
+    """Per label box, whether another label box in the same image overlaps it by IoU >= min_iou: the pairs a
+    detector is apt to draw as one box."""
+    if len(gt_xyxy) < 2:
+        return np.zeros(len(gt_xyxy), bool)
+    iou = box_iou(gt_xyxy, gt_xyxy)
+    np.fill_diagonal(iou, 0.0)
+    return iou.max(1) >= min_iou
+
+
 def run_eval(
     data: str,
     weights: str | None,
@@ -140,6 +150,14 @@ def run_eval(
             "map50_95_unflagged": round(u.map50_95, 4),
             "flagged_boxes": int(sum(int(f.sum()) for f in ignore)),
         }
+    # Only the labels another label overlaps (the rest count neither way): how well pairs are kept apart.
+    pairs = [overlapping(g[:, 1:5]) for g in gts]
+    n_pairs = int(sum(int(o.sum()) for o in pairs))
+    if n_pairs:
+        o = evaluate(preds, gts, ignore=[~x for x in pairs])
+        unflagged.update(
+            {"map50_overlap": round(o.map50, 4), "map50_95_overlap": round(o.map50_95, 4), "overlap_boxes": n_pairs}
+        )
     return {
         "map50": round(m.map50, 4),
         "map50_95": round(m.map50_95, 4),

@@ -3,6 +3,10 @@
 Targets follow upstream's assignment: a target goes to every anchor whose width/height ratio to it is below
 `anchor_t` (4.0), in its own grid cell and the two neighbouring cells nearest its centre (offset 0.5), which
 triples the positives and lets the 2*sigmoid-0.5 xy parameterisation reach [-0.5, 1.5].
+
+With `unique`, an anchor in a cell serves one target only: the one whose centre is nearest the cell's centre.
+Upstream lets two overlapping UGVs share a (cell, anchor) through the neighbour offsets; that prediction is then
+regressed to both boxes at once and learns the box between them, which is how a pair becomes one detection.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ class LossConfig:
     cls: float = 0.5
     anchor_t: float = 4.0
     balance: tuple[float, float, float] = (4.0, 1.0, 0.4)  # objectness weight per level P3, P4, P5
+    unique: bool = False  # one target per (image, anchor, cell): the nearest centre
 
 
 def bbox_ciou(b1: torch.Tensor, b2: torch.Tensor, eps: float = 1e-7) -> torch.Tensor:
@@ -114,4 +119,17 @@ class YoloLoss:
         gij = (gxy - offsets).long()
         gi, gj = gij[:, 0].clamp(0, nx - 1), gij[:, 1].clamp(0, ny - 1)
         tbox = torch.cat((gxy - torch.stack((gi, gj), 1), gwh), 1)
+        if self.cfg.unique and len(b) > 1:
+            keep = nearest_per_slot(((b * self.na + a) * ny + gj) * nx + gi, (tbox[:, :2] - 0.5).pow(2).sum(1))
+            b, a, gj, gi, tbox, c = b[keep], a[keep], gj[keep], gi[keep], tbox[keep], c[keep]
         return b, a, gj, gi, tbox, c, anchors[a]
+
+
+def nearest_per_slot(slot: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
+    """Indices keeping, for each distinct slot id, the entry with the smallest dist (ties: the first)."""
+    by_dist = torch.argsort(dist, stable=True)
+    by_slot = by_dist[torch.argsort(slot[by_dist], stable=True)]
+    s = slot[by_slot]
+    first = torch.ones_like(s, dtype=torch.bool)
+    first[1:] = s[1:] != s[:-1]
+    return by_slot[first]

@@ -28,7 +28,7 @@ from services.common.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 from services.detector.data import AugmentConfig, YoloDataset, collate, list_split
 from services.detector.ema import ModelEMA
 from services.detector.evaluate import validate
-from services.detector.loss import YoloLoss
+from services.detector.loss import LossConfig, YoloLoss
 from services.detector.model import YOLO, ModelConfig, config_for
 from services.detector.plots import plot_results, write_csv
 
@@ -66,6 +66,7 @@ class TrainConfig:
     channels_last: bool = True
     crop: int = 0  # > 0: train on crop x crop windows (object-centred) of the imgsz-scaled frames
     init: str = ""  # start from these weights (a checkpoint), e.g. to fine-tune at a larger imgsz
+    unique_assign: bool = False  # one target per anchor and cell (loss.py): overlapping UGVs stay apart
 
 
 def lr_factor(cfg: TrainConfig, progress: float) -> float:
@@ -129,7 +130,7 @@ class Trainer:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.ema = ModelEMA(self.model, tau=cfg.ema_tau)
         self.opt = make_optimizer(self.model, cfg)
-        self.loss = YoloLoss(self.model, imgsz=cfg.imgsz)
+        self.loss = YoloLoss(self.model, LossConfig(unique=cfg.unique_assign), imgsz=cfg.imgsz)
         self.start_epoch, self.iters, self.elapsed0, self.best_fitness = 0, 0, 0.0, -1.0
         self.history: list[dict[str, float]] = []
         if resume:
