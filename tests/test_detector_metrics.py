@@ -161,3 +161,30 @@ def test_overlapping_marks_both_boxes_of_a_pair() -> None:
     assert overlapping(gt).tolist() == [True, True, False]
     assert overlapping(gt, min_iou=0.5).tolist() == [False, False, False]
     assert overlapping(gt[:1]).tolist() == [False]
+
+
+def test_eval_reports_every_key_and_each_label_group(tmp_path: Path) -> None:
+    import torch
+    from detector_synth import make_dataset
+
+    from services.common.checkpoint import save_checkpoint
+    from services.detector.data import list_split, read_labels, xywhn_to_xyxy
+    from services.detector.evaluate import run_eval
+    from services.detector.model import YOLO, config_for
+
+    data = make_dataset(tmp_path / "d", n_train=1, n_val=3, size=96)
+    lines = ["frame,split,image,x1,y1,x2,y2,occluded,cut_off"]
+    for k, p in enumerate(list_split(str(data), "test")):
+        for j, box in enumerate(xywhn_to_xyxy(read_labels(p)[:, 1:], 96, 96)):
+            occ, cut = (1, 0) if j == 1 else (0, 1) if j == 2 else (0, 0)
+            lines.append(f"{k},test,images/test/{p.name},{','.join(f'{v:.1f}' for v in box)},{occ},{cut}")
+    (data / "frames.csv").write_text("\n".join(lines) + "\n")
+    torch.manual_seed(0)
+    model = YOLO(config_for("tiny")).eval()
+    w = save_checkpoint(tmp_path / "t.pt", "detector", model.state_dict(), model.cfg.to_dict(), {"imgsz": 64}, {})
+    r = run_eval(str(data), str(w), "test", 64, "torch", 1)
+    for key in ("map50", "map50_95", "precision", "recall", "images", "ms_per_image", "map50_unflagged", "groups"):
+        assert key in r
+    flagged = sum(r["groups"].get(g, {}).get("boxes", 0) for g in ("occluded", "cut_off"))
+    assert r["images"] == 3 and flagged == r["flagged_boxes"] > 0
+    assert r["groups"]["clean"]["boxes"] <= r["boxes"] - flagged

@@ -56,12 +56,12 @@ def validate(
     return evaluate(preds, gts)
 
 
-Flags = dict[str, list[tuple[float, float, float, float, bool]]]
+Flags = dict[str, list[tuple[float, float, float, float, bool, bool]]]
 
 
 @functools.cache
 def _flag_table(root: str) -> Flags:
-    """frames.csv under `root` (resolved): image path -> [(x1, y1, x2, y2, flagged)]; {} without one."""
+    """frames.csv under `root` (resolved): image path -> [(x1, y1, x2, y2, occluded, cut_off)]; {} without one."""
     table: Flags = {}
     path = Path(root) / "frames.csv"
     if path.is_file():
@@ -69,26 +69,34 @@ def _flag_table(root: str) -> Flags:
             for r in csv.DictReader(f):
                 if "occluded" not in r:
                     break
-                bad = r["occluded"] == "1" or r.get("cut_off", "0") == "1"
-                box = (float(r["x1"]), float(r["y1"]), float(r["x2"]), float(r["y2"]), bad)
+                occ, cut = r["occluded"] == "1", r.get("cut_off", "0") == "1"
+                box = (float(r["x1"]), float(r["y1"]), float(r["x2"]), float(r["y2"]), occ, cut)
                 table.setdefault(str(Path(root) / r["image"]), []).append(box)
     return table
 
 
-def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
-    """Per label box, whether the sim flagged it (under half visible, or cut off by the border); None when the
-    dataset has no frames.csv flags. Label boxes are matched to frames.csv rows by IoU (same box, rounding)."""
+def label_flags(image: Path, gt_xyxy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per label box, (occluded, cut_off) as the sim flagged them (under half visible; cut off by the border);
+    None when the dataset has no frames.csv flags. Label boxes are matched to frames.csv rows by IoU (same box,
+    rounding)."""
     image = Path(image).resolve()
     table = _flag_table(str(image.parent.parent.parent))  # DIR/images/<split>/<file>
     if not table:
         return None
     rows = table.get(str(image))
     if rows is None or not len(gt_xyxy):
-        return np.zeros(len(gt_xyxy), bool)
+        return np.zeros(len(gt_xyxy), bool), np.zeros(len(gt_xyxy), bool)
     ref = np.array([r[:4] for r in rows], float)
     iou = box_iou(gt_xyxy, ref)
-    best = iou.argmax(1)
-    return np.array([rows[b][4] for b in best], bool) & (iou.max(1) > 0.5)
+    best, hit = iou.argmax(1), iou.max(1) > 0.5
+    return np.array([rows[b][4] for b in best], bool) & hit, np.array([rows[b][5] for b in best], bool) & hit
+
+
+def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
+    """Per label box, whether the sim flagged it (under half visible, or cut off by the border); None without
+    frames.csv flags."""
+    flags = label_flags(image, gt_xyxy)
+    return None if flags is None else flags[0] | flags[1]
 
 
 def overlapping(gt_xyxy: np.ndarray, min_iou: float = 0.1) -> np.ndarray:
@@ -128,36 +136,46 @@ def run_eval(
     )
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
+    groups: dict[str, list[np.ndarray]] = {"clean": [], "overlap": [], "occluded": [], "cut_off": []}
     for p in paths:
         img = read_gray(p)
         h, w = img.shape
         lab = read_labels(p)
         gts.append(np.c_[lab[:, 0], xywhn_to_xyxy(lab[:, 1:], w, h)])
-        flags = flagged(p, gts[-1][:, 1:5])
+        flags = label_flags(p, gts[-1][:, 1:5])
+        pair = overlapping(gts[-1][:, 1:5])
         if flags is not None:
-            ignore.append(flags)
+            occ, cut = flags
+            ignore.append(occ | cut)
+            groups["occluded"].append(occ & ~cut)
+            groups["cut_off"].append(cut)
+            groups["clean"].append(~(occ | cut | pair))
+        groups["overlap"].append(pair)
         t0 = time.perf_counter()
         preds.append(det([img])[0])
         times.append((time.perf_counter() - t0) * 1e3)
     m = evaluate(preds, gts)
     # The same predictions with the UGVs the sim flags (under half visible, or cut off by the border) counted
     # neither way: where the remaining misses are, and the figure comparable to a benchmark that leaves those out.
-    unflagged: dict[str, Any] = {}
+    extra: dict[str, Any] = {}
     if len(ignore) == len(gts):  # every image's dataset has the sim's flags
         u = evaluate(preds, gts, ignore=ignore)
-        unflagged = {
+        extra = {
             "map50_unflagged": round(u.map50, 4),
             "map50_95_unflagged": round(u.map50_95, 4),
             "flagged_boxes": int(sum(int(f.sum()) for f in ignore)),
         }
-    # Only the labels another label overlaps (the rest count neither way): how well pairs are kept apart.
-    pairs = [overlapping(g[:, 1:5]) for g in gts]
-    n_pairs = int(sum(int(o.sum()) for o in pairs))
-    if n_pairs:
-        o = evaluate(preds, gts, ignore=[~x for x in pairs])
-        unflagged.update(
-            {"map50_overlap": round(o.map50, 4), "map50_95_overlap": round(o.map50_95, 4), "overlap_boxes": n_pairs}
-        )
+    # mAP over one group of labels at a time (the rest count neither way): where the misses are. A label may be
+    # in `overlap` and in one of the sim's flags; `clean` is in none.
+    for name, masks in groups.items():
+        n = int(sum(int(x.sum()) for x in masks))
+        if len(masks) == len(gts) and n:
+            g = evaluate(preds, gts, ignore=[~x for x in masks])
+            extra.setdefault("groups", {})[name] = {
+                "map50": round(g.map50, 4),
+                "map50_95": round(g.map50_95, 4),
+                "boxes": n,
+            }
     return {
         "map50": round(m.map50, 4),
         "map50_95": round(m.map50_95, 4),
@@ -166,7 +184,7 @@ def run_eval(
         "f1_conf": round(m.f1_conf, 3),
         "images": m.images,
         "boxes": int(sum(len(g) for g in gts)),
-        **unflagged,
+        **extra,
         "ms_per_image": round(float(np.mean(times)), 2),
         "ms_p50": round(float(np.median(times)), 2),
         "imgsz": det.imgsz,
