@@ -188,3 +188,15 @@ def test_eval_reports_every_key_and_each_label_group(tmp_path: Path) -> None:
     flagged = sum(r["groups"].get(g, {}).get("boxes", 0) for g in ("occluded", "cut_off"))
     assert r["images"] == 3 and flagged == r["flagged_boxes"] > 0
     assert r["groups"]["clean"]["boxes"] <= r["boxes"] - flagged
+    assert all(0 <= g["recall"] <= 1 for g in r["groups"].values())
+
+
+def test_label_matches_greedy_by_score() -> None:
+    from services.detector.metrics import label_matches
+
+    gt = np.array([[0, 0, 0, 10, 10], [0, 20, 0, 30, 10]], float)
+    # the best-scoring box takes the first label; a weaker duplicate of it finds that label taken
+    pred = np.array([[0, 0, 10, 10, 0.9, 0], [1, 0, 11, 10, 0.8, 0], [20, 0, 30, 10, 0.1, 0]], float)
+    got = label_matches([pred], [gt], conf=0.5)[0]
+    assert got[0] == 1.0 and got[1] == 0.0  # the second label's box is under the confidence
+    assert label_matches([pred], [gt], conf=0.05)[0].tolist() == [1.0, 1.0]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from services.detector.infer import nms, nms_postprocess
@@ -63,3 +65,12 @@ def test_the_service_setting_turns_the_split_off() -> None:
     on, _ = load_model(build_settings(DetectorSettings, "detector", {}))
     off, _ = load_model(build_settings(DetectorSettings, "detector", {"split_merged": False}))
     assert getattr(on, "split", None) == DEFAULT_SPLIT and off is not None and getattr(off, "split", 0) is None
+
+
+def test_parts_overlapping_more_than_the_nms_threshold_split_only_when_asked() -> None:
+    # Two UGVs 2.8 m away, the far one half behind the near one: its parts overlap each other at IoU 0.47.
+    union, near, far = [164, 329, 481, 493], [164, 331, 406, 484], [254, 327, 483, 485]
+    assert run([union, near, far], [0.99, 0.88, 0.80]) == [union]  # distinct means below the NMS threshold
+    xyxy, score = np.array([union, near, far], float), np.array([0.99, 0.88, 0.80])
+    looser = replace(DEFAULT_SPLIT, distinct_iou=0.6)
+    assert split_merged(xyxy, score, nms(xyxy, 0.45, 100), 0.45, looser).tolist() == [1, 2]

@@ -22,7 +22,7 @@ from torch import nn
 
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
-from services.detector.metrics import DetectionMetrics, box_iou, evaluate
+from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches
 from services.detector.refine import DEFAULT_REFINE, RefineConfig
 from services.detector.split import DEFAULT_SPLIT, SplitConfig
 
@@ -119,6 +119,7 @@ def run_eval(
     limit: int | None = None,
     refine: RefineConfig | None = DEFAULT_REFINE,
     split_merged: SplitConfig | None = DEFAULT_SPLIT,
+    iou: float = 0.6,
 ) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
@@ -129,7 +130,7 @@ def run_eval(
         threads=threads,
         imgsz=imgsz,
         conf=0.001,
-        iou=0.6,
+        iou=iou,
         max_det=100,
         refine=refine,
         split=split_merged,
@@ -165,17 +166,19 @@ def run_eval(
             "map50_95_unflagged": round(u.map50_95, 4),
             "flagged_boxes": int(sum(int(f.sum()) for f in ignore)),
         }
-    # mAP over one group of labels at a time (the rest count neither way): where the misses are. A label may be
-    # in `overlap` and in one of the sim's flags; `clean` is in none.
+    # Recall per group of labels at the best-F1 confidence, and how tight the found boxes are: where the misses
+    # are. (A per-group mAP would charge every false positive in the set to each group.) A label may be in
+    # `overlap` and in one of the sim's flags; `clean` is in none.
+    found = label_matches(preds, gts, m.f1_conf)
     for name, masks in groups.items():
-        n = int(sum(int(x.sum()) for x in masks))
-        if len(masks) == len(gts) and n:
-            g = evaluate(preds, gts, ignore=[~x for x in masks])
-            extra.setdefault("groups", {})[name] = {
-                "map50": round(g.map50, 4),
-                "map50_95": round(g.map50_95, 4),
-                "boxes": n,
-            }
+        if len(masks) != len(gts) or not sum(int(x.sum()) for x in masks):
+            continue
+        ious = np.concatenate([f[x] for f, x in zip(found, masks, strict=True)])
+        extra.setdefault("groups", {})[name] = {
+            "boxes": len(ious),
+            "recall": round(float((ious > 0).mean()), 4),
+            "iou_mean": round(float(ious[ious > 0].mean()), 4) if (ious > 0).any() else 0.0,
+        }
     return {
         "map50": round(m.map50, 4),
         "map50_95": round(m.map50_95, 4),
@@ -192,6 +195,7 @@ def run_eval(
         "split_merged": split_merged is not None,
         "backend": det.backend,
         "threads": threads,
+        "nms_iou": iou,
         "weights": str(det.weights),
         "data": str(data),
         "split": split,
@@ -220,6 +224,7 @@ def main(argv: list[str]) -> int:
         default=True,
         help="split a box that spans two overlapping UGVs into the two it suppressed (split.py; default: on)",
     )
+    p.add_argument("--iou", type=float, default=0.6, help="NMS IoU threshold (default 0.6, YOLOv5 val's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     if a.backend == "torch":
@@ -228,7 +233,7 @@ def main(argv: list[str]) -> int:
         torch.set_num_threads(a.threads)
     cfg = RefineConfig(conf=a.refine_conf) if a.refine else None
     merged = DEFAULT_SPLIT if a.split_merged else None
-    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged)
+    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged, a.iou)
     if a.json:
         print(json.dumps(res))
     else:

@@ -145,3 +145,21 @@ def _best_f1(curves: list[tuple[np.ndarray, np.ndarray, int]]) -> tuple[float, f
     f1 = 2 * p * r / np.maximum(p + r, 1e-12)
     i = int(f1.argmax())
     return float(p[i]), float(r[i]), float(grid[i])
+
+
+def label_matches(preds: list[np.ndarray], gts: list[np.ndarray], conf: float, iou: float = 0.5) -> list[np.ndarray]:
+    """Per image, per label, the IoU of the detection it is matched to, 0 when missed: detections scoring at least
+    `conf`, greedy by descending score, each to the best free label at IoU >= `iou` (COCO's matching rule)."""
+    out = []
+    for p, g in zip(preds, gts, strict=True):
+        got = np.zeros(len(g))
+        p = p[p[:, 4] >= conf]
+        if len(p) and len(g):
+            ious = box_iou(p[np.argsort(-p[:, 4], kind="mergesort"), :4], g[:, 1:5])
+            for row in ious:
+                row = np.where(got > 0, -1.0, row)
+                j = int(row.argmax())
+                if row[j] >= iou:
+                    got[j] = row[j]
+        out.append(got)
+    return out

@@ -24,6 +24,11 @@ class SplitConfig:
     inside: float = 0.9  # each part lies this much (share of its own area) inside the merged box
     cover: float = 0.85  # the two parts' union matches the merged box at this IoU
     part_iou: float = 0.75  # ... while each part matches it at most this (above: the same box again)
+    # The two parts are two UGVs when they overlap at most this much; None: the NMS threshold. At close range
+    # one UGV behind another can overlap it at IoU 0.45-0.6, and the service's NMS threshold (0.45) then keeps
+    # the union whole (a seed-28 frame: parts at IoU 0.47). 0.6 fixed that frame and broke a seed-29 one, and
+    # changed nothing on two tuning sets (detector model card, sixteenth session), so the default stays.
+    distinct_iou: float | None = None
 
 
 DEFAULT_SPLIT = SplitConfig()
@@ -46,7 +51,8 @@ def split_merged(xyxy: np.ndarray, score: np.ndarray, keep: np.ndarray, iou: flo
     for row, k in enumerate(keep):
         ov = overlap[row]
         part = free & (ov > iou) & (ov <= cfg.part_iou) & (_inside(xyxy[k], xyxy) >= cfg.inside)
-        a, b = _distinct_pair(xyxy, np.flatnonzero(part & (score >= cfg.ratio * score[k])), iou)
+        distinct = iou if cfg.distinct_iou is None else cfg.distinct_iou
+        a, b = _distinct_pair(xyxy, np.flatnonzero(part & (score >= cfg.ratio * score[k])), distinct)
         if a < 0:
             out.append(int(k))
             continue
