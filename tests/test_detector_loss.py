@@ -60,14 +60,16 @@ def test_unique_assignment_gives_a_shared_cell_to_the_nearest_target() -> None:
     model = YOLO(config_for("tiny"))
     p = torch.zeros(1, 3, 32, 32, 6)
     # Two same-size boxes half a width apart: upstream's neighbour offsets put both in cells (20, 10) and (20, 11).
-    t = torch.tensor([[0, 0, 10.8 / 32, 20.5 / 32, 2.0 / 32, 3.0 / 32], [0, 0, 11.3 / 32, 20.5 / 32, 2.0 / 32, 3.0 / 32]])
+    t = torch.tensor(
+        [[0, 0, 10.8 / 32, 20.5 / 32, 2.0 / 32, 3.0 / 32], [0, 0, 11.3 / 32, 20.5 / 32, 2.0 / 32, 3.0 / 32]]
+    )
     shared = YoloLoss(model, imgsz=256)._build(p, t, 0)
     slots = [(int(a), int(j), int(i)) for a, j, i in zip(shared[1], shared[2], shared[3], strict=True)]
     assert len(slots) > len(set(slots))
     unique = YoloLoss(model, LossConfig(unique=True), imgsz=256)._build(p, t, 0)
     kept = [(int(a), int(j), int(i)) for a, j, i in zip(unique[1], unique[2], unique[3], strict=True)]
     assert sorted(kept) == sorted(set(slots))
-    for (a, j, i), tb in zip(kept, unique[4], strict=True):
+    for (_, _, i), tb in zip(kept, unique[4], strict=True):
         # The kept target is the one whose centre lies nearest the cell's centre.
         dists = [abs(float(cx) * 32 - (i + 0.5)) for cx in t[:, 2]]
         assert abs(float(tb[0]) + i - float(t[dists.index(min(dists)), 2]) * 32) < 1e-5
