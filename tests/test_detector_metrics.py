@@ -136,7 +136,11 @@ def test_a_detection_on_an_ignored_box_counts_neither_way() -> None:
 
 
 def test_flags_come_from_the_sims_frames_csv(tmp_path: Path) -> None:
-    from services.detector.evaluate import flagged
+    from services.detector.evaluate import label_flags
+
+    def flagged(image: Path, boxes: np.ndarray) -> np.ndarray | None:
+        flags = label_flags(image, boxes)
+        return None if flags is None else flags[0] | flags[1]
 
     (tmp_path / "images" / "test").mkdir(parents=True)
     image = tmp_path / "images" / "test" / "000000.png"
@@ -148,6 +152,7 @@ def test_flags_come_from_the_sims_frames_csv(tmp_path: Path) -> None:
     )
     labels = np.array([[100.5, 99.5, 140, 180.5], [10, 10, 50.5, 60]])  # label order differs, boxes rounded
     assert flagged(image, labels).tolist() == [True, False]
+    assert [f.tolist() for f in label_flags(image, labels)] == [[True, False], [False, False]]  # occluded, cut off
     assert flagged(image.parent / "000001.png", np.array([[0, 5, 30, 40.0]])).tolist() == [True]
     assert flagged(image.parent / "000002.png", np.zeros((0, 4))).tolist() == []  # a frame without UGVs
     (tmp_path / "other" / "images" / "test").mkdir(parents=True)

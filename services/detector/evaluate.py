@@ -92,13 +92,6 @@ def label_flags(image: Path, gt_xyxy: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.array([rows[b][4] for b in best], bool) & hit, np.array([rows[b][5] for b in best], bool) & hit
 
 
-def flagged(image: Path, gt_xyxy: np.ndarray) -> np.ndarray | None:
-    """Per label box, whether the sim flagged it (under half visible, or cut off by the border); None without
-    frames.csv flags."""
-    flags = label_flags(image, gt_xyxy)
-    return None if flags is None else flags[0] | flags[1]
-
-
 def overlapping(gt_xyxy: np.ndarray, min_iou: float = 0.1) -> np.ndarray:
     """Per label box, whether another label box in the same image overlaps it by IoU >= min_iou: the pairs a
     detector is apt to draw as one box."""

@@ -47,11 +47,11 @@ def split_merged(xyxy: np.ndarray, score: np.ndarray, keep: np.ndarray, iou: flo
     overlap = box_iou(xyxy[keep], xyxy)  # every kept box against every candidate, once
     free = np.ones(len(xyxy), bool)
     free[keep] = False  # a part must be a box NMS dropped
+    distinct = iou if cfg.distinct_iou is None else cfg.distinct_iou
     out: list[int] = []
     for row, k in enumerate(keep):
         ov = overlap[row]
         part = free & (ov > iou) & (ov <= cfg.part_iou) & (_inside(xyxy[k], xyxy) >= cfg.inside)
-        distinct = iou if cfg.distinct_iou is None else cfg.distinct_iou
         a, b = _distinct_pair(xyxy, np.flatnonzero(part & (score >= cfg.ratio * score[k])), distinct)
         if a < 0:
             out.append(int(k))

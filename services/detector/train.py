@@ -66,7 +66,7 @@ class TrainConfig:
     channels_last: bool = True
     crop: int = 0  # > 0: train on crop x crop windows (object-centred) of the imgsz-scaled frames
     init: str = ""  # start from these weights (a checkpoint), e.g. to fine-tune at a larger imgsz
-    unique_assign: bool = False  # one target per anchor and cell (loss.py): overlapping UGVs stay apart
+    unique_assign: bool = False  # one target per anchor and cell (loss.py); no gain measured (model card)
 
 
 def lr_factor(cfg: TrainConfig, progress: float) -> float:
