@@ -268,3 +268,28 @@ def test_eval_defaults_to_what_the_service_runs() -> None:
 
     shipped_crop = crop_path(HeadingSettings())
     assert default_weights() == (shipped_crop if shipped_crop is not None else SHIPPED)
+
+
+def test_crop_model_side_targets_train_and_round_trip(tmp_path: Path) -> None:
+    from services.heading import crop
+    from services.heading.dataset import load_rows
+
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "img", generate(40, 7, cam), cam, 60.0, images=True)
+    rows = load_rows(data)
+    aux = crop.aux_targets(rows)
+    assert aux is not None and aux.shape == (40, 5)
+    np.testing.assert_allclose(aux[:, 0] ** 2 + aux[:, 1] ** 2, 1.0)
+    np.testing.assert_allclose(aux[:, 4], 1.0)  # no visible_frac column: every UGV whole
+    crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None)
+    model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=2, width=8, aux_weight=0.2)
+    assert model.net.aux is not None and model.net.aux.out_features == 5
+    path = crop.save_crop(model, tmp_path / "m.pt", 8, {})
+    again = crop.load_crop(path, None, backend="torch")
+    np.testing.assert_allclose(again.predict(crops, rows.xyxy, rows), model.predict(crops, rows.xyxy, rows), atol=1e-5)
+    onnx = crop.load_crop(path, None, backend="onnx")  # the export holds the heading alone
+    np.testing.assert_allclose(onnx.predict(crops, rows.xyxy, rows), model.predict(crops, rows.xyxy, rows), atol=1e-4)
+    rows.extra.pop("ugv_yaw_deg")
+    assert crop.aux_targets(rows) is None
+    with pytest.raises(ValueError, match="aux-weight"):
+        crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=1, width=8, aux_weight=0.2)

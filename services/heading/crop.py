@@ -138,7 +138,22 @@ def hard_rows(rows: Rows) -> np.ndarray:
     return rows.clean & (vf < HARD_VISIBLE)
 
 
-def build(n_box: int, width: int = 32) -> Any:
+def aux_targets(rows: Rows) -> np.ndarray | None:
+    """(N, 5) side targets for `--aux-weight`: the UGV's yaw against the line of sight, phi, as sin/cos of phi
+    and of 2 phi (2 phi is what a front-back symmetric UGV shows), and its visible share. They tell the
+    convolutions what moves the UGV's centre inside its box. None without the yaw columns; a dataset without
+    visible_frac (the box-only synthetic one) counts every UGV as whole."""
+    if "ugv_yaw_deg" not in rows.extra or "theta_deg" not in rows.extra:
+        return None
+    phi = np.radians(rows.extra["ugv_yaw_deg"] - rows.extra["theta_deg"])
+    visible = rows.extra.get("visible_frac", np.ones(len(phi)))
+    return np.stack([np.sin(phi), np.cos(phi), np.sin(2 * phi), np.cos(2 * phi), visible], 1)
+
+
+AUX_MIRROR = np.array([-1.0, 1.0, -1.0, 1.0, 1.0])  # mirrored left-right, phi becomes -phi
+
+
+def build(n_box: int, width: int = 32, aux: int = 0) -> Any:
     import torch
     from torch import nn
 
@@ -159,10 +174,15 @@ def build(n_box: int, width: int = 32) -> Any:
             self.head = nn.Sequential(
                 nn.Linear(2 * w * 4 + n_box, 128), nn.ReLU(), nn.Linear(128, 64), nn.ReLU(), nn.Linear(64, 1)
             )
+            self.aux = nn.Linear(2 * w * 4, aux) if aux else None  # training only: not in forward or the ONNX
+
+        def both(self, img: torch.Tensor, box: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+            z = nn.functional.adaptive_avg_pool2d(self.conv(img), 2).flatten(1)  # (B, 2w*4): coarse layout kept
+            heading = self.head(torch.cat([z, box], dim=1)).squeeze(1)  # (B,)
+            return heading, (self.aux(z) if self.aux is not None else None)
 
         def forward(self, img: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
-            z = nn.functional.adaptive_avg_pool2d(self.conv(img), 2).flatten(1)  # (B, 2w*4): coarse layout kept
-            return self.head(torch.cat([z, box], dim=1)).squeeze(1)  # (B,)
+            return self.both(img, box)[0]
 
     return CropNet()
 
@@ -239,6 +259,7 @@ def train_crop(
     batch: int = 64,
     seed: int = 0,
     width: int = 32,
+    aux_weight: float = 0.0,
 ) -> CropModel:
     import torch
 
@@ -251,7 +272,10 @@ def train_crop(
     # The normaliser sees both views, so a mirrored sample is as typical as a plain one.
     norm = Normaliser.fit(np.concatenate([box, box_m]), np.concatenate([y, y_m]))
     norm.y_mean = 0.0
-    net = build(box.shape[1], width)
+    aux = aux_targets(rows) if aux_weight > 0 else None
+    if aux_weight > 0 and aux is None:
+        raise ValueError("--aux-weight needs ugv_yaw_deg and theta_deg in frames.csv")
+    net = build(box.shape[1], width, 0 if aux is None else aux.shape[1])
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     steps = epochs * math.ceil(len(y) / batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.15)
@@ -266,8 +290,11 @@ def train_crop(
             img = np.where(flip[:, None, None], img_all[idx][:, :, ::-1], img_all[idx])
             b = np.where(flip[:, None], box_m[idx], box[idx])
             t = np.where(flip, y_m[idx], y[idx])
-            pred = net(torch.from_numpy(np.ascontiguousarray(img[:, None])), torch.from_numpy(norm.x(b)))
+            pred, side = net.both(torch.from_numpy(np.ascontiguousarray(img[:, None])), torch.from_numpy(norm.x(b)))
             loss = torch.nn.functional.mse_loss(pred, torch.from_numpy(norm.y(t)))
+            if aux is not None:
+                a = aux[idx] * np.where(flip[:, None], AUX_MIRROR, 1.0)
+                loss = loss + aux_weight * torch.nn.functional.mse_loss(side, torch.from_numpy(a.astype(np.float32)))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -302,6 +329,12 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=0,
         help=f"extra jittered train copies of partly hidden UGVs (visible share under {HARD_VISIBLE}, see hard_rows)",
+    )
+    p.add_argument(
+        "--aux-weight",
+        type=float,
+        default=0.0,
+        help="weight of the side loss on the UGV's yaw and visible share (see aux_targets); 0: off",
     )
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -361,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         args.lr,
         seed=args.seed,
         width=args.width,
+        aux_weight=args.aux_weight,
     )
     report: dict[str, Any] = {
         "model": "crop",
@@ -373,6 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         "jitter": args.jitter,
         "merge": args.merge,
         "hard": args.hard,
+        "aux_weight": args.aux_weight,
     }
     for source in sources:
         for split in ("val", "test"):
@@ -397,8 +432,9 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
     """The checkpoint, and beside it its ONNX export (what load_crop runs when onnxruntime is there)."""
     import torch
 
+    aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
-            "width": width, "size": SIZE, "pad": PAD, "metrics": metrics}  # fmt: skip
+            "width": width, "size": SIZE, "pad": PAD, "aux": aux, "metrics": metrics}  # fmt: skip
     torch.save(ckpt, str(path))
     export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]))
     return Path(path)
@@ -433,7 +469,7 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") ->
     # One thread: on shared cores, more threads made a 3-crop frame 3x slower (24.7 vs 8.1 ms median, measured).
     torch.set_num_threads(1)
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
-    net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]))
+    net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]), int(ckpt.get("aux", 0)))
     net.load_state_dict(ckpt["state"])
     onnx = Path(path).with_suffix(".onnx")
     session = None
