@@ -119,4 +119,9 @@ def test_demo_status_leads_with_the_flight() -> None:
     assert flight_status(services) == "approach err=+0.42° 14.9fps"
     services["uav1/controller"]["status"] = {"detail": "hover: heading never received", "metrics": {}}
     assert flight_status(services) == "hover (heading never received) 14.9fps"
+    stale = "heading invalid: last good 0.56 s ago > 0.50 s"  # the reason keeps its limit (cut at 40 it lost it)
+    services["uav1/controller"]["status"] = {"detail": f"hover: {stale}", "metrics": {}}
+    assert flight_status(services) == f"hover ({stale}) 14.9fps"
+    services["uav1/controller"]["status"] = {"detail": "hover: " + "x" * 80, "metrics": {}}
+    assert flight_status(services) == f"hover ({'x' * 57}...) 14.9fps"
     assert flight_status({"uav1/sim": services["uav1/sim"]}) == ""

@@ -67,7 +67,9 @@ def flight_status(services: dict[str, Any]) -> str:
         return ""
     status = ctl["status"]
     state, _, reason = (status.get("detail") or "?").partition(": ")
-    out = [f"{state} ({reason[:40]})" if state == "hover" and reason else state]
+    if len(reason) > 60:  # one status line; the whole reason is in the controller's status on the gateway
+        reason = reason[:57] + "..."
+    out = [f"{state} ({reason})" if state == "hover" and reason else state]
     err = status.get("metrics", {}).get("heading_error_deg")
     if err is not None:
         out.append(f"err={err:+.2f}°")
