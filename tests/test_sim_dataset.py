@@ -75,10 +75,12 @@ def test_same_output_for_any_worker_count(one_worker: Path, tmp_path: Path) -> N
     generate(tmp_path, N, 7, small_config(7), workers=2, progress=False, chunk_frames=2)
     for name in ("frames.csv", "mocap.csv", "meta.json"):
         assert (tmp_path / name).read_text() == (one_worker / name).read_text(), name
-    # Pixels: equal but for rare ties in the renderer. About one run in three, one of the ten frames differs in
-    # 8-72 of its 4,096 pixels on a UGV's edge (measured with workers 1 against 2, chunks of 2); the cause is not
-    # pinned down (the draw order of bodies that a worker's earlier scenes loaded and removed is the suspect).
-    # A wrong scene or noise seed changes most of a frame, which this still catches.
+    # Pixels: equal but for a few. A frame's render depends on what its World rendered before (measured in one
+    # process: frame 0 drawn after the other nine differs in 133 of 4,096 pixels, frame 5 drawn first in a fresh World in
+    # 72; the same each time for the same order), and which chunks a worker took varies from run to run: about one
+    # two-worker run in three, one frame differs in 8-72 pixels on a UGV's edge. Which World state does it (the
+    # Husky pool grown and shrunk, removed bodies) is not pinned down. A wrong scene or noise seed changes most of
+    # a frame, which this still catches.
     import cv2
     import numpy as np
 
@@ -89,7 +91,7 @@ def test_same_output_for_any_worker_count(one_worker: Path, tmp_path: Path) -> N
         b = cv2.imread(str(tmp_path / img.relative_to(one_worker)), cv2.IMREAD_UNCHANGED)
         assert a.shape == b.shape, img.name
         changed = int(np.count_nonzero(a != b))
-        assert changed <= 0.03 * a.size, (img.name, changed)
+        assert changed <= 0.05 * a.size, (img.name, changed)
         differing += changed > 0
     assert len(images) == N and differing <= 2
 
