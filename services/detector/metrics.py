@@ -36,8 +36,11 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.maximum(area_a[:, None] + area_b[None] - inter, 1e-12)
 
 
-def _match(det: np.ndarray, gt: np.ndarray, ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """det (n, 4) sorted by descending score, gt (m, 4) -> (tp, ign), each (n, T) bool at each IoU threshold.
+def _match(
+    det: np.ndarray, gt: np.ndarray, ignore: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """det (n, 4) sorted by descending score, gt (m, 4) -> (tp, ign), each (n, T) bool at each IoU threshold, and
+    (n, T) the index of the ground truth each detection took (-1: none).
 
     `ignore` (m,) marks ground truths that count neither way (COCO's `ignore`): a detection takes the best free
     regular ground truth above the threshold; only when there is none may it take an ignored one, and it is then
@@ -46,8 +49,9 @@ def _match(det: np.ndarray, gt: np.ndarray, ignore: np.ndarray | None = None) ->
     n_t = len(IOU_THRESHOLDS)
     tp = np.zeros((len(det), n_t), bool)
     ign = np.zeros((len(det), n_t), bool)
+    which = np.full((len(det), n_t), -1)
     if not len(det) or not len(gt):
-        return tp, ign
+        return tp, ign, which
     ignored = np.zeros(len(gt), bool) if ignore is None else np.asarray(ignore, bool)
     ious = box_iou(det, gt)  # (n, m)
     taken = np.zeros((n_t, len(gt)), bool)
@@ -62,7 +66,8 @@ def _match(det: np.ndarray, gt: np.ndarray, ignore: np.ndarray | None = None) ->
             ok = cand[np.arange(n_t), best] >= 0
             taken[np.nonzero(ok)[0], best[ok]] = True
             out[d] = ok
-    return tp, ign
+            which[d, ok] = best[ok]
+    return tp, ign, which
 
 
 def _ap(tp: np.ndarray, n_gt: int) -> float:
@@ -104,7 +109,7 @@ def evaluate(
             pc = p[p[:, 5] == c]
             pc = pc[np.argsort(-pc[:, 4], kind="mergesort")][:max_det]
             scores[c].append(pc[:, 4])
-            tp, skip = _match(pc[:, :4], gc, igc)
+            tp, skip, _ = _match(pc[:, :4], gc, igc)
             flags[c].append(tp)
             skips[c].append(skip)
     ap = np.zeros((len(classes), len(IOU_THRESHOLDS)))
@@ -147,19 +152,17 @@ def _best_f1(curves: list[tuple[np.ndarray, np.ndarray, int]]) -> tuple[float, f
     return float(p[i]), float(r[i]), float(grid[i])
 
 
-def label_matches(preds: list[np.ndarray], gts: list[np.ndarray], conf: float, iou: float = 0.5) -> list[np.ndarray]:
+def label_matches(preds: list[np.ndarray], gts: list[np.ndarray], conf: float) -> list[np.ndarray]:
     """Per image, per label, the IoU of the detection it is matched to, 0 when missed: detections scoring at least
-    `conf`, greedy by descending score, each to the best free label at IoU >= `iou` (COCO's matching rule)."""
+    `conf`, matched as `evaluate` matches them at IoU 0.5 (`_match`), whatever their class."""
     out = []
     for p, g in zip(preds, gts, strict=True):
         got = np.zeros(len(g))
         p = p[p[:, 4] >= conf]
-        if len(p) and len(g):
-            ious = box_iou(p[np.argsort(-p[:, 4], kind="mergesort"), :4], g[:, 1:5])
-            for row in ious:
-                row = np.where(got > 0, -1.0, row)
-                j = int(row.argmax())
-                if row[j] >= iou:
-                    got[j] = row[j]
+        p = p[np.argsort(-p[:, 4], kind="mergesort"), :4]
+        which = _match(p, g[:, 1:5])[2][:, 0]  # at IoU 0.5
+        d = np.flatnonzero(which >= 0)
+        if len(d):
+            got[which[d]] = box_iou(p[d], g[which[d], 1:5]).diagonal()
         out.append(got)
     return out
