@@ -78,9 +78,9 @@ def test_same_output_for_any_worker_count(one_worker: Path, tmp_path: Path) -> N
     # Pixels: equal but for a few. A frame's render depends on what its World rendered before (measured in one
     # process: frame 0 drawn after the other nine differs in 133 of 4,096 pixels, frame 5 drawn first in a fresh World in
     # 72; the same each time for the same order), and which chunks a worker took varies from run to run: about one
-    # two-worker run in three, one frame differs in 8-72 pixels on a UGV's edge. Which World state does it (the
-    # Husky pool grown and shrunk, removed bodies) is not pinned down. A wrong scene or noise seed changes most of
-    # a frame, which this still catches.
+    # two-worker run in three, one frame differs in 8-72 pixels on a UGV's edge. Which World state does it is not
+    # pinned down; not the Husky pool (rebuilt from nothing at every reset, the same pixels differ). A wrong scene
+    # or noise seed changes most of a frame, which this still catches.
     import cv2
     import numpy as np
 
