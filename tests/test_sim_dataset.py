@@ -75,25 +75,26 @@ def test_same_output_for_any_worker_count(one_worker: Path, tmp_path: Path) -> N
     generate(tmp_path, N, 7, small_config(7), workers=2, progress=False, chunk_frames=2)
     for name in ("frames.csv", "mocap.csv", "meta.json"):
         assert (tmp_path / name).read_text() == (one_worker / name).read_text(), name
-    # Pixels: equal but for a few. A frame's render depends on what its World rendered before (measured in one
-    # process: frame 0 drawn after the other nine differs in 133 of 4,096 pixels, frame 5 drawn first in a fresh World in
-    # 72; the same each time for the same order), and which chunks a worker took varies from run to run: about one
-    # two-worker run in three, one frame differs in 8-72 pixels on a UGV's edge. Which World state does it is not
-    # pinned down; not the Husky pool (rebuilt from nothing at every reset, the same pixels differ). A wrong scene
-    # or noise seed changes most of a frame, which this still catches.
-    import cv2
+    # Pixels byte-equal too: which chunks a worker draws, and in what order, varies from run to run, so this
+    # holds only because a frame's render does not depend on the renders before it (World._warm_up).
+    images = sorted(one_worker.glob("images/*/*.png"))
+    assert len(images) == N
+    for img in images:
+        assert img.read_bytes() == (tmp_path / img.relative_to(one_worker)).read_bytes(), img.name
+
+
+def test_render_does_not_depend_on_earlier_renders() -> None:
     import numpy as np
 
-    images = sorted(one_worker.glob("images/*/*.png"))
-    differing = 0
-    for img in images:
-        a = cv2.imread(str(img), cv2.IMREAD_UNCHANGED)
-        b = cv2.imread(str(tmp_path / img.relative_to(one_worker)), cv2.IMREAD_UNCHANGED)
-        assert a.shape == b.shape, img.name
-        changed = int(np.count_nonzero(a != b))
-        assert changed <= 0.05 * a.size, (img.name, changed)
-        differing += changed > 0
-    assert len(images) == N and differing <= 2
+    from services.sim.world import World
+
+    with World(small_config(7)) as w:
+        w.reset(2083679832)  # frame 0's scene above: without World._warm_up, its third render differs in 133 pixels
+        renders = []
+        for _ in range(4):
+            w.reseed_noise(1)
+            renders.append(w.render("c1", boxes=False)[0])
+    assert all(np.array_equal(renders[0], r) for r in renders[1:])
 
 
 def test_contact_sheet(one_worker: Path) -> None:

@@ -73,6 +73,15 @@ class World:
         self.time_s = 0.0
         self.frame_index = 0
         self.reset(self.config.seed)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Two throwaway 8-pixel renders. With the EGL plugin a World's first two renders come out differently from
+        every later one (133 of 4,096 pixels on a UGV's edge, the same scene), whatever the size or the scene; from
+        the third on, a frame's pixels no longer depend on what was rendered before, so a dataset frame is the same
+        whichever worker draws it and in whatever order (measured; tests/test_sim_dataset.py holds it)."""
+        for _ in range(2):
+            self._raw("c1", scale=8 / max(self.config.c1.width, self.config.c1.height))
 
     # --- lifecycle
     def close(self) -> None:

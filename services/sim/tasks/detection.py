@@ -2,8 +2,8 @@
 
 Frames come in driving episodes, as a real lab records video: frame i is step (i mod E) of episode (i div E), whose
 scene is sampled from (dataset seed, episode). A worker that starts mid-episode fast-forwards the kinematics (cheap),
-and the image noise is reseeded per frame, so a frame's labels and pixels depend only on (seed, index), but for a few
-pixels that depend on what the World rendered before (measured in tests/test_sim_dataset.py). A whole episode goes to
+and the image noise is reseeded per frame, so a frame's labels and pixels depend only on (seed, index) (World._warm_up
+and tests/test_sim_dataset.py say why that needs care with the EGL renderer). A whole episode goes to
 one split, so train and test never share near-identical neighbouring frames.
 """
 
