@@ -63,9 +63,7 @@ def test_samples_are_balanced_and_deterministic(world: World) -> None:
     b = [task.sample(world, np.random.default_rng([3, i]), i) for i in range(4)]
     assert [r["collision"] for _, r in a] == [1, 0, 1, 0]
     assert all(x[1] == y[1] for x, y in zip(a, b, strict=True))
-    # Pixels: the same scene rendered again can gain a faint shadow depending on what was rendered before (an
-    # EGL-side effect in services/sim, reported), so images must agree on all but 2% of pixels, not exactly.
-    assert all(np.mean(x[0] != y[0]) < 0.02 for x, y in zip(a, b, strict=True))
+    assert all(np.array_equal(x[0], y[0]) for x, y in zip(a, b, strict=True))  # pixels too (World._warm_up)
     assert a[0][0].shape == (320, 320)
 
 
