@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import pytest
@@ -95,6 +96,42 @@ def test_render_does_not_depend_on_earlier_renders() -> None:
             w.reseed_noise(1)
             renders.append(w.render("c1", boxes=False)[0])
     assert all(np.array_equal(renders[0], r) for r in renders[1:])
+
+
+def test_ugv_pairs_option_drives_ugvs_in_formation() -> None:
+    import numpy as np
+
+    from services.sim.dataset import build_config, parser
+    from services.sim.scene import sample_ugvs, view_origin
+    from services.sim.trajectory import UnicycleState
+
+    args = ["--out", "x", "--frames", "1", "--ugvs", "3", "--ugv-pairs", "1"]
+    cfg = build_config(parser().parse_args(args))
+    assert cfg.ugv_pair_share == 1.0
+    uav = (0.0, 0.0, 1.5, 0.0)
+    ox, oy, _ = view_origin(cfg, uav)
+    for seed in range(10):
+        first, *rest = sample_ugvs(cfg, np.random.default_rng(seed), uav, 20.0, 3)
+        unpaired = sample_ugvs(build_config(parser().parse_args(args[:-2])), np.random.default_rng(seed), uav, 20.0, 1)
+        assert first == unpaired[0]  # the first UGV is drawn as without the option
+        ugvs = [first, *rest]
+        for i, t in enumerate(rest, 1):  # a copy of an earlier UGV's path, moved along the line of sight
+
+            def pair(p: Any, t: Any = t) -> bool:
+                gap = math.hypot(t.x - p.x, t.y - p.y)
+                off = math.atan2(t.y - p.y, t.x - p.x) - math.atan2(p.y - oy, p.x - ox)
+                same = (p.yaw, p.speed, p.kind, p.turn) == (t.yaw, t.speed, t.kind, t.turn)
+                return same and 1.1 - 1e-9 <= gap <= 1.8 + 1e-9 and abs(math.sin(off)) <= math.sin(0.5) + 1e-9
+
+            partner = next(p for p in ugvs[:i] if pair(p))
+            gap = math.hypot(t.x - partner.x, t.y - partner.y)
+            a, b = UnicycleState(partner), UnicycleState(t)
+            for k in range(50):  # they keep their offset while driving
+                a.advance(0.1 * k, 0.1)
+                b.advance(0.1 * k, 0.1)
+            assert math.hypot(a.x - b.x, a.y - b.y) == pytest.approx(gap)
+    with pytest.raises(SystemExit, match="ugv-pairs"):
+        build_config(parser().parse_args(["--out", "x", "--frames", "1", "--ugv-pairs", "1.5"]))
 
 
 def test_contact_sheet(one_worker: Path) -> None:

@@ -42,6 +42,10 @@ class WorldConfig(msgspec.Struct, frozen=True, kw_only=True):
     ugv_count: tuple[int, int] = (1, 3)
     obstacle_count: tuple[int, int] = (0, 3)
     ugv_distance_m: tuple[float, float] = (1.5, 10.0)  # from the UAV, along the ground
+    # Share of UGVs after the first that drive in formation with an earlier one, 1.1-1.8 m nearer or farther
+    # along the line of sight: two UGVs that overlap in C1 for a whole episode, the scenes where the detector
+    # draws one box round both (scene.sample_ugvs). 0 draws exactly the original scenes (old seeds replay).
+    ugv_pair_share: float = 0.0
     # Seconds of every UGV's path that obstacles keep clear of (0: only their start points). UGVs are kinematic
     # and would drive straight through an obstacle in their way, carrying a landing UAV into it; real ones stop
     # or steer round. The closed-loop eval sets its trial length here.

@@ -61,6 +61,10 @@ def build_config(a: argparse.Namespace) -> WorldConfig:
         if not 0 < lo <= hi:
             raise SystemExit(f"--ugv-distance {a.ugv_distance}: want 0 < LO <= HI metres")
         over["ugv_distance_m"] = (lo, hi)
+    if a.ugv_pairs is not None:
+        if not 0.0 <= a.ugv_pairs <= 1.0:
+            raise SystemExit(f"--ugv-pairs {a.ugv_pairs}: want a share between 0 and 1")
+        over["ugv_pair_share"] = a.ugv_pairs
     if a.uav_pose:
         over["uav_pose"] = a.uav_pose
     if a.pitch_range:
@@ -246,6 +250,13 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="LO-HI",
         help="UGV ground distance from the camera, m (default 1.5-10; never nearer than the view's bottom edge + 0.3)",
+    )
+    p.add_argument(
+        "--ugv-pairs",
+        type=float,
+        default=None,
+        metavar="SHARE",
+        help="share of UGVs (after the first) that drive in formation with another, one behind the other (0)",
     )
     p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"])
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import msgspec
 import numpy as np
 
 from services.sim.bodies import HUSKY_HALF_M
@@ -58,6 +59,9 @@ def sample_ugvs(
     dist = view_distances(cfg, uav[2], pitch_deg)
     out: list[Trajectory] = []
     for _ in range(count):
+        if out and cfg.ugv_pair_share > 0 and rng.random() < cfg.ugv_pair_share:
+            out.append(_pair_of(out[int(rng.integers(len(out)))], origin, rng))
+            continue
         for _try in range(30):
             kind = cfg.trajectories[int(rng.integers(len(cfg.trajectories)))]
             tr = sample_trajectory(rng, kind, origin, half_hfov(cfg), dist, cfg.ugv_speed_mps)
@@ -65,6 +69,16 @@ def sample_ugvs(
                 break
         out.append(tr)
     return tuple(out)
+
+
+def _pair_of(partner: Trajectory, origin: tuple[float, float, float], rng: np.random.Generator) -> Trajectory:
+    """`partner`'s path moved 1.1-1.8 m nearer or farther along the line of sight (within ~30 deg of it): the
+    two keep that offset while they drive, so they overlap in the image for the whole episode. 1.1 m clears a
+    Husky's length (0.99 m) in line; kinematic bodies would otherwise pass through each other."""
+    bearing = math.atan2(partner.y - origin[1], partner.x - origin[0])
+    angle = bearing + float(rng.uniform(-0.5, 0.5)) + (math.pi if rng.random() < 0.5 else 0.0)
+    gap = float(rng.uniform(1.1, 1.8))
+    return msgspec.structs.replace(partner, x=partner.x + gap * math.cos(angle), y=partner.y + gap * math.sin(angle))
 
 
 def path_points(tr: Trajectory, duration_s: float, dt: float = 0.1) -> np.ndarray:
