@@ -284,8 +284,10 @@ def test_crop_model_side_targets_train_and_round_trip(tmp_path: Path) -> None:
     crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None)
     model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=2, width=8, aux_weight=0.2)
     assert model.net.aux is not None and model.net.aux.out_features == 5
+    model.edge = "fill"
     path = crop.save_crop(model, tmp_path / "m.pt", 8, {})
     again = crop.load_crop(path, None, backend="torch")
+    assert again.edge == "fill"  # how crops are cut travels with the weights
     np.testing.assert_allclose(again.predict(crops, rows.xyxy, rows), model.predict(crops, rows.xyxy, rows), atol=1e-5)
     onnx = crop.load_crop(path, None, backend="onnx")  # the export holds the heading alone
     np.testing.assert_allclose(onnx.predict(crops, rows.xyxy, rows), model.predict(crops, rows.xyxy, rows), atol=1e-4)
@@ -293,3 +295,18 @@ def test_crop_model_side_targets_train_and_round_trip(tmp_path: Path) -> None:
     assert crop.aux_targets(rows) is None
     with pytest.raises(ValueError, match="aux-weight"):
         crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=1, width=8, aux_weight=0.2)
+
+
+def test_crop_edge_fill_keeps_the_window_at_the_image_border() -> None:
+    from services.heading import crop
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(60, 255, (120, 160), dtype=np.uint8)
+    inside = np.array([40.0, 30.0, 100.0, 70.0])
+    assert np.array_equal(crop.crop_box(img, inside, edge="clip"), crop.crop_box(img, inside, edge="fill"))
+    at_edge = np.array([0.0, 30.0, 60.0, 70.0])  # its padded window starts 11 px left of the image
+    fill, clip = crop.crop_box(img, at_edge, edge="fill"), crop.crop_box(img, at_edge, edge="clip")
+    assert fill[:, :5].max() == 0 and fill[:, 12:].min() > 0  # the border shows, the image fills the rest
+    assert clip.min() > 0  # clip stretches the in-image part over the whole crop
+    with pytest.raises(ValueError, match="edge"):
+        crop.crop_box(img, inside, edge="wrap")

@@ -31,6 +31,7 @@ SIZE = 48
 PAD = 0.15  # context around the box, as a share of its size
 HARD_VISIBLE = 0.8  # see hard_rows
 CACHE = Path("runs/heading_crop_cache")  # crops are keyed by dataset path and boxes
+EDGES = ("clip", "fill")  # see crop_box
 
 
 @dataclass
@@ -41,27 +42,46 @@ class ImageSize:
     height: np.ndarray
 
 
-def crop_box(img: np.ndarray, box: np.ndarray, size: int = SIZE) -> np.ndarray:
-    """One box's (size, size) uint8 crop, expanded by PAD and clipped to the image; zeros when degenerate."""
+def crop_box(img: np.ndarray, box: np.ndarray, size: int = SIZE, edge: str = "clip") -> np.ndarray:
+    """One box's (size, size) uint8 crop, expanded by PAD; zeros when degenerate. `edge`: what a crop that runs
+    past the image border holds there. "clip" (models up to v5) cuts the window at the border, so a box at the
+    edge is stretched across the whole crop and the crop no longer says where the box ends; "fill" keeps the
+    window and fills what lies outside the image with black, so the box sits where it always does and the
+    border shows (the largest errors on two default-range sets were UGVs cut by the image's left edge)."""
     import cv2
 
+    if edge not in EDGES:
+        raise ValueError(f"edge={edge!r}: want one of {EDGES}")
     x1, y1, x2, y2 = (float(v) for v in box)
     pw, ph = PAD * (x2 - x1) + 2, PAD * (y2 - y1) + 2
-    a, b = int(max(math.floor(x1 - pw), 0)), int(max(math.floor(y1 - ph), 0))
-    c, d = int(min(math.ceil(x2 + pw), img.shape[1])), int(min(math.ceil(y2 + ph), img.shape[0]))
-    if c - a < 2 or d - b < 2:
+    a, b = int(math.floor(x1 - pw)), int(math.floor(y1 - ph))
+    c, d = int(math.ceil(x2 + pw)), int(math.ceil(y2 + ph))
+    h, w = img.shape[:2]
+    ca, cb, cc, cd = max(a, 0), max(b, 0), min(c, w), min(d, h)
+    if cc - ca < 2 or cd - cb < 2:
         return np.zeros((size, size), np.uint8)
-    return np.asarray(cv2.resize(img[b:d, a:c], (size, size), interpolation=cv2.INTER_AREA), np.uint8)
+    if edge == "clip":
+        window = img[cb:cd, ca:cc]
+    else:
+        window = np.zeros((d - b, c - a), np.uint8)
+        window[cb - b : cd - b, ca - a : cc - a] = img[cb:cd, ca:cc]
+    return np.asarray(cv2.resize(window, (size, size), interpolation=cv2.INTER_AREA), np.uint8)
 
 
 def crops_for(
-    rows: Rows, data_dir: str | Path, xyxy: np.ndarray, size: int = SIZE, cache_dir: Path | None = CACHE
+    rows: Rows,
+    data_dir: str | Path,
+    xyxy: np.ndarray,
+    size: int = SIZE,
+    cache_dir: Path | None = CACHE,
+    edge: str = "clip",
 ) -> np.ndarray:
     """(N, size, size) uint8 crops of each row's box (expanded by PAD), resized; cached under runs/."""
     import cv2
 
     digest = hashlib.sha1(np.ascontiguousarray(xyxy, np.float64).tobytes() + "|".join(rows.image).encode())
-    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{size}|{PAD}|{digest.hexdigest()}".encode()).hexdigest()[:16]
+    mode = "" if edge == "clip" else f"|{edge}"  # clip: the key of caches made before `edge` existed
+    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{size}|{PAD}{mode}|{digest.hexdigest()}".encode()).hexdigest()[:16]
     cache = (cache_dir or Path()) / f"{key}.npy"
     if cache_dir is not None and cache.exists():
         return np.load(cache)
@@ -75,7 +95,7 @@ def crops_for(
             if img is None:
                 raise FileNotFoundError(f"cannot read {current} under {data_dir}")
         assert img is not None
-        out[i] = crop_box(img, xyxy[i], size)
+        out[i] = crop_box(img, xyxy[i], size, edge)
     if cache_dir is not None:
         cache_dir.mkdir(parents=True, exist_ok=True)
         np.save(cache, out)
@@ -197,8 +217,11 @@ def offset(features: str, box: np.ndarray) -> np.ndarray:
 
 
 class CropModel:
-    def __init__(self, net: Any, norm: Normaliser, features: str, camera: Camera | None, session: Any = None) -> None:
+    def __init__(
+        self, net: Any, norm: Normaliser, features: str, camera: Camera | None, session: Any = None, edge: str = "clip"
+    ) -> None:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
+        self.edge = edge  # how its crops were cut at the image border (crop_box); inputs must be cut the same way
         self.session = session  # an ONNX Runtime session of `net` (load_crop, when the .onnx is beside the .pt)
         self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
 
@@ -330,6 +353,7 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help=f"extra jittered train copies of partly hidden UGVs (visible share under {HARD_VISIBLE}, see hard_rows)",
     )
+    p.add_argument("--edge", choices=EDGES, default="clip", help="crops at the image border: see crop_box")
     p.add_argument(
         "--aux-weight",
         type=float,
@@ -349,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(part)
         boxes.append(xyxy_d)
         ok.append(ok_d)
-        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE))
+        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE, edge=args.edge))
         tags.append(np.full(len(part), tag))
 
     camera = None
@@ -396,6 +420,7 @@ def main(argv: list[str] | None = None) -> int:
         width=args.width,
         aux_weight=args.aux_weight,
     )
+    model.edge = args.edge
     report: dict[str, Any] = {
         "model": "crop",
         "features": args.features,
@@ -408,6 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         "merge": args.merge,
         "hard": args.hard,
         "aux_weight": args.aux_weight,
+        "edge": args.edge,
     }
     for source in sources:
         for split in ("val", "test"):
@@ -434,7 +460,7 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
 
     aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
-            "width": width, "size": SIZE, "pad": PAD, "aux": aux, "metrics": metrics}  # fmt: skip
+            "width": width, "size": SIZE, "pad": PAD, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
     torch.save(ckpt, str(path))
     export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]))
     return Path(path)
@@ -479,4 +505,5 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") ->
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
         session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
-    return CropModel(net, Normaliser.from_dict(ckpt["normaliser"]), ckpt["features"], camera, session)
+    norm = Normaliser.from_dict(ckpt["normaliser"])
+    return CropModel(net, norm, ckpt["features"], camera, session, str(ckpt.get("edge", "clip")))

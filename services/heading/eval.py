@@ -67,7 +67,7 @@ def evaluate(
         from services.heading.crop import crops_for, load_crop
 
         model = load_crop(predictor, camera)
-        crops = crops_for(rows, data, xyxy)
+        crops = crops_for(rows, data, xyxy, edge=model.edge)
         info = {"features": model.features, "members": 1, "model": "crop"}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
