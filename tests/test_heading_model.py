@@ -154,6 +154,9 @@ def test_train_then_eval_prints_every_key(tmp_path: Path) -> None:
     for key in ("mse_deg2", "mae_deg", "rmse_deg", "max_abs_deg", "n"):
         assert key in entry["baseline"], key
     assert entry["occluded"] == 1 and entry["missed"] == 0
+    groups = entry["groups"]
+    assert set(groups) >= {"overlap", "border", "plain"} and groups["plain"]["n"] <= entry["n"]
+    assert max(g["max_abs_deg"] for g in groups.values() if g["n"]) == pytest.approx(entry["max_abs_deg"])
     assert entry["n"] == 300 - 1 - entry["cut_off"] and entry["baseline"]["n"] == entry["n"]
     assert entry["rmse_deg"] == pytest.approx(math.sqrt(entry["mse_deg2"]))
     assert all(Path(p).stat().st_size > 1000 for p in report["plots"])

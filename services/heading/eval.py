@@ -2,8 +2,9 @@
 
 Prints one JSON object: per evaluated split (`val`, `test` or `all`) the network's mse_deg2 / mae_deg /
 rmse_deg / max_abs_deg / n, the baseline's under `baseline`, the rows left out (`occluded`, `cut_off`) and, with
-detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`); with `--worst N`, the N rows
-with the largest errors (`worst`). It also draws the paper's two figures for the first split: absolute error
+detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`), the error per kind of row
+(`groups`: overlapping, partly hidden, at the border, plain; see groups.py); with `--worst N`, the N rows with
+the largest errors (`worst`). It also draws the paper's two figures for the first split: absolute error
 across the set, and predicted against true.
 """
 
@@ -23,6 +24,7 @@ from services.heading.baseline import Camera, baseline_heading_deg, camera_for_d
 from services.heading.core import SHIPPED, SHIPPED_CROP, crop_path
 from services.heading.dataset import Rows, load_rows
 from services.heading.features import NEEDS_CAMERA, box_features
+from services.heading.groups import group_table, row_groups
 from services.heading.model import Predictor
 from services.heading.settings import HeadingSettings
 from services.heading.train import add_common_args, boxes_for, features_for, metrics
@@ -75,6 +77,7 @@ def evaluate(
             return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
 
     report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
+    groups = row_groups(rows, xyxy)
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
         keep = in_split & rows.clean & matched
@@ -85,6 +88,7 @@ def evaluate(
         entry["occluded"] = int((in_split & rows.occluded).sum())
         entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
+        entry["groups"] = group_table(groups, keep, mean - true)
         if info["members"] > 1:
             err = np.abs(mean - true)
             entry["mean_std_deg"] = float(std.mean()) if std.size else float("nan")
