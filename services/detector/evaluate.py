@@ -22,7 +22,7 @@ from torch import nn
 
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
-from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches
+from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches, overlapping
 from services.detector.refine import DEFAULT_REFINE, RefineConfig
 from services.detector.split import DEFAULT_SPLIT, SplitConfig
 
@@ -90,16 +90,6 @@ def label_flags(image: Path, gt_xyxy: np.ndarray) -> tuple[np.ndarray, np.ndarra
     iou = box_iou(gt_xyxy, ref)
     best, hit = iou.argmax(1), iou.max(1) > 0.5
     return np.array([rows[b][4] for b in best], bool) & hit, np.array([rows[b][5] for b in best], bool) & hit
-
-
-def overlapping(gt_xyxy: np.ndarray, min_iou: float = 0.1) -> np.ndarray:
-    """Per label box, whether another label box in the same image overlaps it by IoU >= min_iou: the pairs a
-    detector is apt to draw as one box."""
-    if len(gt_xyxy) < 2:
-        return np.zeros(len(gt_xyxy), bool)
-    iou = box_iou(gt_xyxy, gt_xyxy)
-    np.fill_diagonal(iou, 0.0)
-    return iou.max(1) >= min_iou
 
 
 def run_eval(

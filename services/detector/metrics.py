@@ -36,6 +36,16 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.maximum(area_a[:, None] + area_b[None] - inter, 1e-12)
 
 
+def overlapping(gt_xyxy: np.ndarray, min_iou: float = 0.1) -> np.ndarray:
+    """Per label box, whether another label box in the same image overlaps it by IoU >= min_iou: the pairs a
+    detector is apt to draw as one box."""
+    if len(gt_xyxy) < 2:
+        return np.zeros(len(gt_xyxy), bool)
+    iou = box_iou(gt_xyxy, gt_xyxy)
+    np.fill_diagonal(iou, 0.0)
+    return iou.max(1) >= min_iou
+
+
 def _match(
     det: np.ndarray, gt: np.ndarray, ignore: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from services.heading.baseline import Camera
-from services.heading.dataset import Rows
+from services.heading.dataset import Rows, image_groups
 from services.heading.features import FEATURE_SETS, Normaliser, box_features
 from services.heading.model import ModelConfig
 
@@ -131,9 +131,7 @@ def merged(rows: Rows, min_iou: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
 
     idx: list[int] = []
     boxes: list[np.ndarray] = []
-    order = np.argsort(rows.image, kind="stable")
-    starts = np.flatnonzero(np.r_[True, rows.image[order][1:] != rows.image[order][:-1]])
-    for group in np.split(order, starts[1:]):
+    for group in image_groups(rows):
         for k, a in enumerate(group):
             for b in group[k + 1 :]:
                 ba, bb = rows.xyxy[a], rows.xyxy[b]

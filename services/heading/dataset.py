@@ -116,6 +116,13 @@ def load_rows(data_dir: str | Path) -> Rows:
     )
 
 
+def image_groups(rows: Rows) -> list[np.ndarray]:
+    """Row indices per image, images in name order, rows in their own order within one."""
+    order = np.argsort(rows.image, kind="stable")
+    starts = np.flatnonzero(np.r_[True, rows.image[order][1:] != rows.image[order][:-1]])
+    return np.split(order, starts[1:])
+
+
 def select(rows: Rows, split: str) -> Rows:
     """Rows of one split ('train', 'val', 'test') or of every split ('all')."""
     return rows if split == "all" else rows.take(rows.split == split)

@@ -2,7 +2,7 @@
 
 The tail of the error comes from a few kinds of row, not from the bulk, so `eval heading` reports each apart:
 - `overlap`: the UGV's true box overlaps another UGV's at IoU >= OVERLAP_IOU (a detector box may take in both);
-- `hidden`: under HIDDEN_VISIBLE of the UGV is visible (partly behind another body, yet not flagged);
+- `hidden`: under HARD_VISIBLE of the UGV is visible (partly behind another body, yet not flagged; crop.py);
 - `border`: the box used (the detector's, with `--boxes detector`) is within BORDER_PX of the image's edge;
 - `plain`: none of these.
 A row can be in several of the first three groups.
@@ -14,28 +14,19 @@ from typing import Any
 
 import numpy as np
 
-from services.heading.dataset import Rows
+from services.detector.metrics import overlapping as overlapping_in_image
+from services.heading.crop import HARD_VISIBLE
+from services.heading.dataset import Rows, image_groups
 
 OVERLAP_IOU = 0.1
-HIDDEN_VISIBLE = 0.8
-BORDER_PX = 3.0
+BORDER_PX = 3.0  # near the border, not cut off by it (dataset.BORDER_PX)
 
 
 def overlapping(rows: Rows, min_iou: float = OVERLAP_IOU) -> np.ndarray:
     """(N,) bool: another UGV in the same image (flagged ones count: they are still in the picture) overlaps."""
-    from services.heading.tracker import iou_matrix
-
     out = np.zeros(len(rows), bool)
-    _, inverse = np.unique(rows.image, return_inverse=True)
-    order = np.argsort(inverse, kind="stable")
-    starts = np.flatnonzero(np.r_[True, np.diff(inverse[order]) != 0, True])
-    for a, b in zip(starts[:-1], starts[1:], strict=True):
-        idx = order[a:b]
-        if len(idx) < 2:
-            continue
-        iou = iou_matrix(rows.xyxy[idx], rows.xyxy[idx])
-        np.fill_diagonal(iou, 0.0)
-        out[idx] = iou.max(axis=1) >= min_iou
+    for idx in image_groups(rows):
+        out[idx] = overlapping_in_image(rows.xyxy[idx], min_iou)
     return out
 
 
@@ -43,7 +34,7 @@ def row_groups(rows: Rows, xyxy: np.ndarray) -> dict[str, np.ndarray]:
     """Masks over every row of `rows`; `xyxy` are the boxes the model was given."""
     groups = {"overlap": overlapping(rows)}
     if "visible_frac" in rows.extra:
-        groups["hidden"] = rows.extra["visible_frac"] < HIDDEN_VISIBLE
+        groups["hidden"] = rows.extra["visible_frac"] < HARD_VISIBLE
     groups["border"] = (
         (xyxy[:, 0] < BORDER_PX)
         | (xyxy[:, 1] < BORDER_PX)
