@@ -204,6 +204,46 @@ def test_jittered_boxes_stay_in_the_image_near_the_truth_and_repeat_per_seed() -
     assert not np.allclose(a, crop.jitter(truth, size, size, np.random.default_rng(4)))
 
 
+def test_shrink_cuts_boxes_short_on_one_side_and_leaves_the_old_recipe_alone() -> None:
+    from services.heading import crop
+
+    rng = np.random.default_rng(1)
+    x1, y1 = rng.uniform(100, 400, 2000), rng.uniform(100, 400, 2000)
+    truth = np.stack([x1, y1, x1 + rng.uniform(20, 80, 2000), y1 + rng.uniform(10, 40, 2000)], axis=1)
+    size = np.full(2000, 640.0)
+    old = crop.jitter(truth, size, size, np.random.default_rng(3))
+    np.testing.assert_array_equal(old, crop.jitter(truth, size, size, np.random.default_rng(3), 0.0))
+    cut = crop.jitter(truth, size, size, np.random.default_rng(3), 1.0)
+    width = truth[:, 2] - truth[:, 0]
+    ratio = lambda b: np.mean((b[:, 2] - b[:, 0]) / width)  # noqa: E731
+    # every box loses up to 40 % (mean 20 %) of its width on one side, the heights stay as they were
+    assert 0.15 < ratio(old) - ratio(cut) < 0.25
+    np.testing.assert_array_equal(cut[:, [1, 3]], old[:, [1, 3]])
+    inside = (cut[:, 0] > old[:, 0]) ^ (cut[:, 2] < old[:, 2])  # one side moved in, not both
+    assert inside.mean() > 0.99
+
+
+def test_pad_sets_how_much_context_the_crop_shows_and_travels_with_the_checkpoint(tmp_path: Path) -> None:
+    from services.heading import crop
+    from services.heading.dataset import load_rows
+
+    img = np.zeros((200, 200), np.uint8)
+    img[80:120, 60:140] = 255  # an 80 x 40 box
+    box = np.array([60.0, 80.0, 140.0, 120.0])
+    tight, wide = (crop.crop_box(img, box, pad=p).mean() / 255 for p in (0.15, 0.4))
+    # the box fills (w / (w + 2 pad w + 4))^2 of the crop, give or take the resampling at its edges
+    for got, p in ((tight, 0.15), (wide, 0.4)):
+        assert got == pytest.approx(80 / (80 * (1 + 2 * p) + 4) * 40 / (40 * (1 + 2 * p) + 4), abs=0.03)
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "img", generate(20, 6, cam), cam, 60.0, images=True)
+    rows = load_rows(data)
+    crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None, pad=0.4)
+    model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=1, width=8)
+    model.pad = 0.4
+    again = crop.load_crop(crop.save_crop(model, tmp_path / "c.pt", 8, {}), None)
+    assert again.pad == 0.4
+
+
 def test_merged_pairs_give_the_union_box_to_the_row_that_fills_it() -> None:
     from services.heading import crop
     from services.heading.dataset import Rows

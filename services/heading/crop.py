@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,8 +43,8 @@ class ImageSize:
     height: np.ndarray
 
 
-def crop_box(img: np.ndarray, box: np.ndarray, size: int = SIZE, edge: str = "clip") -> np.ndarray:
-    """One box's (size, size) uint8 crop, expanded by PAD; zeros when degenerate. `edge`: what a crop that runs
+def crop_box(img: np.ndarray, box: np.ndarray, size: int = SIZE, edge: str = "clip", pad: float = PAD) -> np.ndarray:
+    """One box's (size, size) uint8 crop, expanded by `pad` of its size on each side; zeros when degenerate. `edge`: what a crop that runs
     past the image border holds there. "clip" (models up to v5) cuts the window at the border, so a box at the
     edge is stretched across the whole crop and the crop no longer says where the box ends; "fill" keeps the
     window and fills what lies outside the image with black, so the box sits where it always does and the
@@ -53,7 +54,7 @@ def crop_box(img: np.ndarray, box: np.ndarray, size: int = SIZE, edge: str = "cl
     if edge not in EDGES:
         raise ValueError(f"edge={edge!r}: want one of {EDGES}")
     x1, y1, x2, y2 = (float(v) for v in box)
-    pw, ph = PAD * (x2 - x1) + 2, PAD * (y2 - y1) + 2
+    pw, ph = pad * (x2 - x1) + 2, pad * (y2 - y1) + 2
     a, b = int(math.floor(x1 - pw)), int(math.floor(y1 - ph))
     c, d = int(math.ceil(x2 + pw)), int(math.ceil(y2 + ph))
     h, w = img.shape[:2]
@@ -75,13 +76,14 @@ def crops_for(
     size: int = SIZE,
     cache_dir: Path | None = CACHE,
     edge: str = "clip",
+    pad: float = PAD,
 ) -> np.ndarray:
-    """(N, size, size) uint8 crops of each row's box (expanded by PAD), resized; cached under runs/."""
+    """(N, size, size) uint8 crops of each row's box (expanded by `pad`), resized; cached under runs/."""
     import cv2
 
     digest = hashlib.sha1(np.ascontiguousarray(xyxy, np.float64).tobytes() + "|".join(rows.image).encode())
     mode = "" if edge == "clip" else f"|{edge}"  # clip: the key of caches made before `edge` existed
-    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{size}|{PAD}{mode}|{digest.hexdigest()}".encode()).hexdigest()[:16]
+    key = hashlib.sha1(f"{Path(data_dir).resolve()}|{size}|{pad}{mode}|{digest.hexdigest()}".encode()).hexdigest()[:16]
     cache = (cache_dir or Path()) / f"{key}.npy"
     if cache_dir is not None and cache.exists():
         return np.load(cache)
@@ -95,18 +97,26 @@ def crops_for(
             if img is None:
                 raise FileNotFoundError(f"cannot read {current} under {data_dir}")
         assert img is not None
-        out[i] = crop_box(img, xyxy[i], size, edge)
+        out[i] = crop_box(img, xyxy[i], size, edge, pad)
     if cache_dir is not None:
         cache_dir.mkdir(parents=True, exist_ok=True)
-        np.save(cache, out)
+        # written whole, then renamed: two trainings sharing the cache never read a half-written file
+        tmp = cache.with_name(f"{cache.stem}.{os.getpid()}.tmp.npy")
+        np.save(tmp, out)
+        os.replace(tmp, cache)
     return out
 
 
-def jitter(xyxy: np.ndarray, width: np.ndarray, height: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def jitter(
+    xyxy: np.ndarray, width: np.ndarray, height: np.ndarray, rng: np.random.Generator, shrink: float = 0.0
+) -> np.ndarray:
     """Truth boxes moved the way a detector's are: each edge by a few percent of the box (measured: edge error
     std 0.02-0.05 of the box), and one box in five widened on one side by up to 80 % (a box that takes in the
     roof rails, or a neighbour: merged boxes measured 0.5-0.7 wider). Trained on with the true heading, they
-    teach the network to find the UGV inside the crop instead of trusting the box."""
+    teach the network to find the UGV inside the crop instead of trusting the box. `shrink`: the share of boxes
+    also cut short on one side by up to 40 % (a detector's box that stops at the pillar hiding part of the UGV,
+    the largest errors on the pairs tuning set); taught with the true heading and a crop wide enough (`pad`)
+    to show the part beyond."""
     w, h = xyxy[:, 2] - xyxy[:, 0], xyxy[:, 3] - xyxy[:, 1]
     out = xyxy + rng.normal(0.0, 0.04, xyxy.shape) * np.stack([w, h, w, h], axis=1)
     wide = rng.random(len(xyxy)) < 0.2
@@ -114,6 +124,11 @@ def jitter(xyxy: np.ndarray, width: np.ndarray, height: np.ndarray, rng: np.rand
     left = rng.random(len(xyxy)) < 0.5
     out[:, 0] -= grow * left
     out[:, 2] += grow * ~left
+    if shrink > 0:  # drawn only when asked, so older recipes get the same boxes
+        cut = rng.uniform(0.0, 0.4, len(xyxy)) * w * (rng.random(len(xyxy)) < shrink)
+        right = rng.random(len(xyxy)) < 0.5
+        out[:, 0] += cut * ~right
+        out[:, 2] -= cut * right
     out[:, [0, 2]] = np.clip(out[:, [0, 2]], 0, width[:, None])
     out[:, [1, 3]] = np.clip(out[:, [1, 3]], 0, height[:, None])
     # an edge pair that crossed keeps a box of at least 2 px
@@ -220,6 +235,7 @@ class CropModel:
     ) -> None:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
         self.edge = edge  # how its crops were cut at the image border (crop_box); inputs must be cut the same way
+        self.pad = PAD  # the context its crops had around the box (crop_box); inputs must have the same
         self.session = session  # an ONNX Runtime session of `net` (load_crop, when the .onnx is beside the .pt)
         self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
 
@@ -352,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
         help=f"extra jittered train copies of partly hidden UGVs (visible share under {HARD_VISIBLE}, see hard_rows)",
     )
     p.add_argument("--edge", choices=EDGES, default="clip", help="crops at the image border: see crop_box")
+    p.add_argument("--pad", type=float, default=PAD, help="context around each box in its crop, a share of its size")
+    p.add_argument("--shrink", type=float, default=0.0, help="share of jittered boxes cut short on one side (jitter)")
     p.add_argument(
         "--aux-weight",
         type=float,
@@ -371,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(part)
         boxes.append(xyxy_d)
         ok.append(ok_d)
-        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE, edge=args.edge))
+        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE, edge=args.edge, pad=args.pad))
         tags.append(np.full(len(part), tag))
 
     camera = None
@@ -388,7 +406,8 @@ def main(argv: list[str] | None = None) -> int:
             add(part, d, *boxes_for(part, d, source, args.detector_weights), source)
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
         for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
-            add(part, d, jitter(part.xyxy, part.width, part.height, rng), np.ones(len(part), bool), "jitter")
+            moved = jitter(part.xyxy, part.width, part.height, rng, args.shrink)
+            add(part, d, moved, np.ones(len(part), bool), "jitter")
         hard = part.take(hard_rows(part))
         for _ in range(args.hard):
             add(hard, d, jitter(hard.xyxy, hard.width, hard.height, rng), np.ones(len(hard), bool), "hard")
@@ -418,7 +437,7 @@ def main(argv: list[str] | None = None) -> int:
         width=args.width,
         aux_weight=args.aux_weight,
     )
-    model.edge = args.edge
+    model.edge, model.pad = args.edge, args.pad
     report: dict[str, Any] = {
         "model": "crop",
         "features": args.features,
@@ -432,6 +451,8 @@ def main(argv: list[str] | None = None) -> int:
         "hard": args.hard,
         "aux_weight": args.aux_weight,
         "edge": args.edge,
+        "pad": args.pad,
+        "shrink": args.shrink,
     }
     for source in sources:
         for split in ("val", "test"):
@@ -458,7 +479,7 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
 
     aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
-            "width": width, "size": SIZE, "pad": PAD, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
+            "width": width, "size": SIZE, "pad": model.pad, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
     torch.save(ckpt, str(path))
     export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]))
     return Path(path)
@@ -504,4 +525,6 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") ->
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
         session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
     norm = Normaliser.from_dict(ckpt["normaliser"])
-    return CropModel(net, norm, ckpt["features"], camera, session, str(ckpt.get("edge", "clip")))
+    model = CropModel(net, norm, ckpt["features"], camera, session, str(ckpt.get("edge", "clip")))
+    model.pad = float(ckpt.get("pad", PAD))
+    return model
