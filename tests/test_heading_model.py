@@ -223,7 +223,7 @@ def test_shrink_cuts_boxes_short_on_one_side_and_leaves_the_old_recipe_alone() -
     assert inside.mean() > 0.99
 
 
-def test_pad_sets_how_much_context_the_crop_shows_and_travels_with_the_checkpoint(tmp_path: Path) -> None:
+def test_pad_and_size_set_the_crop_and_travel_with_the_checkpoint(tmp_path: Path) -> None:
     from services.heading import crop
     from services.heading.dataset import load_rows
 
@@ -237,11 +237,13 @@ def test_pad_sets_how_much_context_the_crop_shows_and_travels_with_the_checkpoin
     cam = Camera.from_fov(640, 640)
     data = write(tmp_path / "img", generate(20, 6, cam), cam, 60.0, images=True)
     rows = load_rows(data)
-    crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None, pad=0.4)
+    crops = crop.crops_for(rows, data, rows.xyxy, 64, cache_dir=None, pad=0.4)
+    assert crops.shape == (len(rows), 64, 64)
     model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "box", None, epochs=1, width=8)
-    model.pad = 0.4
+    model.pad, model.size = 0.4, 64
     again = crop.load_crop(crop.save_crop(model, tmp_path / "c.pt", 8, {}), None)
-    assert again.pad == 0.4
+    assert (again.pad, again.size) == (0.4, 64) and again.session is not None  # the ONNX export takes 64 px too
+    assert np.isfinite(again.predict(crops[:4], rows.xyxy[:4], rows.take(np.arange(len(rows)) < 4))).all()
 
 
 def test_merged_pairs_give_the_union_box_to_the_row_that_fills_it() -> None:

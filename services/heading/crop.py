@@ -236,6 +236,7 @@ class CropModel:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
         self.edge = edge  # how its crops were cut at the image border (crop_box); inputs must be cut the same way
         self.pad = PAD  # the context its crops had around the box (crop_box); inputs must have the same
+        self.size = SIZE  # and their side in pixels
         self.session = session  # an ONNX Runtime session of `net` (load_crop, when the .onnx is beside the .pt)
         self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
 
@@ -368,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
         help=f"extra jittered train copies of partly hidden UGVs (visible share under {HARD_VISIBLE}, see hard_rows)",
     )
     p.add_argument("--edge", choices=EDGES, default="clip", help="crops at the image border: see crop_box")
+    p.add_argument("--size", type=int, default=SIZE, help="side of the crop in pixels (a multiple of 8)")
     p.add_argument("--pad", type=float, default=PAD, help="context around each box in its crop, a share of its size")
     p.add_argument("--shrink", type=float, default=0.0, help="share of jittered boxes cut short on one side (jitter)")
     p.add_argument(
@@ -389,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(part)
         boxes.append(xyxy_d)
         ok.append(ok_d)
-        images.append(crops_for(part, d, xyxy_d, cache_dir=CACHE, edge=args.edge, pad=args.pad))
+        images.append(crops_for(part, d, xyxy_d, args.size, CACHE, args.edge, args.pad))
         tags.append(np.full(len(part), tag))
 
     camera = None
@@ -437,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
         width=args.width,
         aux_weight=args.aux_weight,
     )
-    model.edge, model.pad = args.edge, args.pad
+    model.edge, model.pad, model.size = args.edge, args.pad, args.size
     report: dict[str, Any] = {
         "model": "crop",
         "features": args.features,
@@ -452,6 +454,7 @@ def main(argv: list[str] | None = None) -> int:
         "aux_weight": args.aux_weight,
         "edge": args.edge,
         "pad": args.pad,
+        "size": args.size,
         "shrink": args.shrink,
     }
     for source in sources:
@@ -479,19 +482,19 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
 
     aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
-            "width": width, "size": SIZE, "pad": model.pad, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
+            "width": width, "size": model.size, "pad": model.pad, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
     torch.save(ckpt, str(path))
-    export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]))
+    export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]), model.size)
     return Path(path)
 
 
-def export_onnx(net: Any, path: Path, n_box: int) -> Path:
+def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
     import warnings
 
     import torch
 
     net.eval()
-    example = (torch.zeros(2, 1, SIZE, SIZE), torch.zeros(2, n_box))
+    example = (torch.zeros(2, 1, size, size), torch.zeros(2, n_box))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(
@@ -526,5 +529,5 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") ->
         session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
     norm = Normaliser.from_dict(ckpt["normaliser"])
     model = CropModel(net, norm, ckpt["features"], camera, session, str(ckpt.get("edge", "clip")))
-    model.pad = float(ckpt.get("pad", PAD))
+    model.pad, model.size = float(ckpt.get("pad", PAD)), int(ckpt.get("size", SIZE))
     return model

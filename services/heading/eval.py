@@ -69,7 +69,7 @@ def evaluate(
         from services.heading.crop import crops_for, load_crop
 
         model = load_crop(predictor, camera)
-        crops = crops_for(rows, data, xyxy, edge=model.edge, pad=model.pad)
+        crops = crops_for(rows, data, xyxy, model.size, edge=model.edge, pad=model.pad)
         info = {"features": model.features, "members": 1, "model": "crop"}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
