@@ -188,12 +188,17 @@ def test_crop_model_trains_on_rendered_fixture(tmp_path: Path) -> None:
     assert pred.shape == (60,) and np.isfinite(pred).all()
 
 
+def random_boxes(n: int, seed: int, x1: tuple, y1: tuple, width: tuple, height: tuple) -> np.ndarray:
+    """(n, 4) boxes with corners and sides uniform in the given (low, high) ranges."""
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(*x1, n), rng.uniform(*y1, n)
+    return np.stack([x, y, x + rng.uniform(*width, n), y + rng.uniform(*height, n)], axis=1)
+
+
 def test_jittered_boxes_stay_in_the_image_near_the_truth_and_repeat_per_seed() -> None:
     from services.heading import crop
 
-    rng = np.random.default_rng(0)
-    x1, y1 = rng.uniform(0, 560, 500), rng.uniform(0, 600, 500)
-    truth = np.stack([x1, y1, x1 + rng.uniform(5, 80, 500), y1 + rng.uniform(5, 40, 500)], axis=1)
+    truth = random_boxes(500, 0, (0, 560), (0, 600), (5, 80), (5, 40))
     size = np.full(500, 640.0)
     a = crop.jitter(truth, size, size, np.random.default_rng(3))
     np.testing.assert_array_equal(a, crop.jitter(truth, size, size, np.random.default_rng(3)))
@@ -207,9 +212,7 @@ def test_jittered_boxes_stay_in_the_image_near_the_truth_and_repeat_per_seed() -
 def test_shrink_cuts_boxes_short_on_one_side_and_leaves_the_old_recipe_alone() -> None:
     from services.heading import crop
 
-    rng = np.random.default_rng(1)
-    x1, y1 = rng.uniform(100, 400, 2000), rng.uniform(100, 400, 2000)
-    truth = np.stack([x1, y1, x1 + rng.uniform(20, 80, 2000), y1 + rng.uniform(10, 40, 2000)], axis=1)
+    truth = random_boxes(2000, 1, (100, 400), (100, 400), (20, 80), (10, 40))  # clear of the image's edges
     size = np.full(2000, 640.0)
     old = crop.jitter(truth, size, size, np.random.default_rng(3))
     np.testing.assert_array_equal(old, crop.jitter(truth, size, size, np.random.default_rng(3), 0.0))
