@@ -155,7 +155,7 @@ class HeadingCore:
     ) -> tuple[np.ndarray, np.ndarray]:
         if crop_model is not None and image is not None and image.shape[:2] == (det.height, det.width):
             mod = importlib.import_module("services.heading.crop")
-            crops = np.stack([mod.crop_box(image, b, crop_model.size, crop_model.edge, crop_model.pad) for b in xyxy])
+            crops = np.stack([crop_model.cut(image, b) for b in xyxy])
             n = len(xyxy)
             size = mod.ImageSize(np.full(n, float(det.width)), np.full(n, float(det.height)))
             self.crop_used += 1

@@ -231,14 +231,30 @@ def offset(features: str, box: np.ndarray) -> np.ndarray:
 
 class CropModel:
     def __init__(
-        self, net: Any, norm: Normaliser, features: str, camera: Camera | None, session: Any = None, edge: str = "clip"
+        self,
+        net: Any,
+        norm: Normaliser,
+        features: str,
+        camera: Camera | None,
+        session: Any = None,
+        edge: str = "clip",
+        pad: float = PAD,
+        size: int = SIZE,
     ) -> None:
         self.net, self.norm, self.features, self.camera = net, norm, features, camera
-        self.edge = edge  # how its crops were cut at the image border (crop_box); inputs must be cut the same way
-        self.pad = PAD  # the context its crops had around the box (crop_box); inputs must have the same
-        self.size = SIZE  # and their side in pixels
+        # How its training crops were cut (crop_box: border handling, context, side): `cut` and `crops` cut its
+        # inputs the same way.
+        self.edge, self.pad, self.size = edge, pad, size
         self.session = session  # an ONNX Runtime session of `net` (load_crop, when the .onnx is beside the .pt)
         self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
+
+    def cut(self, img: np.ndarray, box: np.ndarray) -> np.ndarray:
+        """One box's crop from a grayscale frame, as this model was trained on."""
+        return crop_box(img, box, self.size, self.edge, self.pad)
+
+    def crops(self, rows: Rows, data_dir: str | Path, xyxy: np.ndarray) -> np.ndarray:
+        """Every row's crop from a dataset's images (cached, crops_for), as this model was trained on."""
+        return crops_for(rows, data_dir, xyxy, self.size, CACHE, self.edge, self.pad)
 
     def _raw(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
         if self.cameras is not None and self.features == "geo":
@@ -528,6 +544,5 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") ->
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
         session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
     norm = Normaliser.from_dict(ckpt["normaliser"])
-    model = CropModel(net, norm, ckpt["features"], camera, session, str(ckpt.get("edge", "clip")))
-    model.pad, model.size = float(ckpt.get("pad", PAD)), int(ckpt.get("size", SIZE))
-    return model
+    edge, pad, size = str(ckpt.get("edge", "clip")), float(ckpt.get("pad", PAD)), int(ckpt.get("size", SIZE))
+    return CropModel(net, norm, ckpt["features"], camera, session, edge, pad, size)

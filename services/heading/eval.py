@@ -66,10 +66,10 @@ def evaluate(
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return predictor.predict(x[keep])
     else:  # a crop model (crop.py): it reads each box's pixels from the dataset's images
-        from services.heading.crop import crops_for, load_crop
+        from services.heading.crop import load_crop
 
         model = load_crop(predictor, camera)
-        crops = crops_for(rows, data, xyxy, model.size, edge=model.edge, pad=model.pad)
+        crops = model.crops(rows, data, xyxy)
         info = {"features": model.features, "members": 1, "model": "crop"}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
