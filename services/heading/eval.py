@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from services.heading.baseline import Camera, baseline_heading_deg, camera_for_dataset
-from services.heading.core import SHIPPED, SHIPPED_CROP, crop_path
+from services.heading.core import SHIPPED, SHIPPED_CROP, SHIPPED_REFINER, crop_path, refiner_path
 from services.heading.dataset import Rows, load_rows
 from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.groups import group_table, row_groups
@@ -47,10 +47,16 @@ def evaluate(
     pitch_deg: float = 20.0,
     plots: Path | None = None,
     worst: int = 0,
+    refiner: Path | None = None,
 ) -> dict[str, Any]:
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
     xyxy, matched = boxes_for(rows, data, boxes, detector_weights)
+    if refiner is not None and boxes == "detector":  # as the service does: every detector box refined first
+        from services.heading.refiner import load_refiner
+
+        xyxy = xyxy.copy()
+        xyxy[matched] = load_refiner(refiner).refine_rows(rows.take(matched), data, xyxy[matched])
     cams = row_cameras(rows, camera)
     if cams is None:
         baseline = baseline_heading_deg(xyxy, camera)
@@ -77,6 +83,7 @@ def evaluate(
             return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
 
     report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
+    report["refiner"] = str(refiner) if refiner is not None and boxes == "detector" else None
     groups = row_groups(rows, xyxy)
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
@@ -177,6 +184,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plots", default="runs/heading_eval", help="folder for the PNGs ('' for none)")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
     p.add_argument("--worst", type=int, default=0, help="list the N rows with the largest errors per split")
+    p.add_argument(
+        "--refiner",
+        default=None,
+        help=f"box refiner applied to detector boxes first (default: what the service runs, the shipped "
+        f"{SHIPPED_REFINER.name} when there is one; 'none': off)",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
     weights = Path(args.weights) if args.weights else default_weights()
@@ -192,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         args.pitch_deg,
         Path(args.plots) if args.plots else None,
         args.worst,
+        None if args.refiner == "none" else Path(args.refiner) if args.refiner else refiner_path(HeadingSettings()),
     )
     report["weights"] = str(weights)
     print(json.dumps(report))
