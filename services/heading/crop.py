@@ -388,6 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", type=int, default=SIZE, help="side of the crop in pixels (a multiple of 8)")
     p.add_argument("--pad", type=float, default=PAD, help="context around each box in its crop, a share of its size")
     p.add_argument("--shrink", type=float, default=0.0, help="share of jittered boxes cut short on one side (jitter)")
+    p.add_argument("--refiner", default=None, help="a box refiner (refiner.py) the detector boxes go through first")
     p.add_argument(
         "--aux-weight",
         type=float,
@@ -411,6 +412,11 @@ def main(argv: list[str] | None = None) -> int:
         tags.append(np.full(len(part), tag))
 
     camera = None
+    refiner = None
+    if args.refiner:
+        from services.heading.refiner import load_refiner
+
+        refiner = load_refiner(args.refiner)
     t0 = time.monotonic()
     for d in dirs:
         part = load_rows(d)
@@ -421,7 +427,11 @@ def main(argv: list[str] | None = None) -> int:
         # With both sources each row appears twice: the detector's box teaches the model the box errors it
         # will see in service, the true box keeps rows the detector missed.
         for source in sources:
-            add(part, d, *boxes_for(part, d, source, args.detector_weights), source)
+            xyxy_d, ok_d = boxes_for(part, d, source, args.detector_weights)
+            if refiner is not None and source == "detector":  # the boxes the service will read, refined
+                xyxy_d = xyxy_d.copy()
+                xyxy_d[ok_d] = refiner.refine_rows(part.take(ok_d), d, xyxy_d[ok_d])
+            add(part, d, xyxy_d, ok_d, source)
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
         for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
             moved = jitter(part.xyxy, part.width, part.height, rng, args.shrink)
@@ -472,6 +482,7 @@ def main(argv: list[str] | None = None) -> int:
         "pad": args.pad,
         "size": args.size,
         "shrink": args.shrink,
+        "refiner": args.refiner,
     }
     for source in sources:
         for split in ("val", "test"):
