@@ -76,3 +76,39 @@ def test_checkpoint_round_trip_onnx_agrees_and_a_crop_checkpoint_is_refused(tmp_
                                        rows.heading_deg, rows, "box", None, 1, width=8), tmp_path / "c.pt", 8, {})  # fmt: skip
     with pytest.raises(ValueError, match="not a heading box refiner"):
         rf.load_refiner(c)
+
+
+def test_train_refiner_cli_then_crop_training_and_eval_read_through_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+
+    from services.heading import crop, train
+    from services.heading import eval as heading_eval
+
+    monkeypatch.setattr(crop, "CACHE", tmp_path / "cache")
+    monkeypatch.setattr(rf, "CACHE", tmp_path / "cache")
+    cam = Camera.from_fov(640, 640)
+    data = str(write(tmp_path / "d", generate(30, 21, cam), cam, 60.0, images=True))
+
+    def fake_detector(rows, data_dir, source, weights):  # a detector that boxes every UGV 6 px to the right
+        if source == "truth":
+            return rows.xyxy, np.ones(len(rows), bool)
+        return rows.xyxy + np.array([6.0, 0.0, 6.0, 0.0]), np.ones(len(rows), bool)
+
+    monkeypatch.setattr(train, "boxes_for", fake_detector)
+    monkeypatch.setattr(heading_eval, "boxes_for", fake_detector)
+    assert rf.main(["--data", data, "--out", str(tmp_path / "ref"), "--epochs", "1", "--width", "8"]) == 0
+    report = json.loads((tmp_path / "ref" / "train.json").read_text())
+    assert report["val_test_detector_boxes"]["n"] > 0 and set(report["val_test_detector_boxes"]) >= {"before", "after"}
+    ref = tmp_path / "ref" / "heading_refiner.pt"
+    rc = crop.main(["--data", data, "--out", str(tmp_path / "crop"), "--boxes", "truth,detector", "--features", "geo",
+                    "--epochs", "1", "--width", "8", "--refiner", str(ref)])  # fmt: skip
+    assert rc == 0 and json.loads((tmp_path / "crop" / "train.json").read_text())["refiner"] == str(ref)
+    ckpt = tmp_path / "crop" / "heading_crop.pt"
+    with_ref = heading_eval.evaluate(data, ckpt, ["all"], "detector", refiner=ref)
+    without = heading_eval.evaluate(data, ckpt, ["all"], "detector")
+    assert with_ref["refiner"] == str(ref) and without["refiner"] is None
+    assert with_ref["all"]["n"] == without["all"]["n"] and with_ref["all"]["mae_deg"] != without["all"]["mae_deg"]
+    # truth boxes are never refined
+    assert heading_eval.evaluate(data, ckpt, ["all"], "truth", refiner=ref)["refiner"] is None
