@@ -106,9 +106,12 @@ def test_train_refiner_cli_then_crop_training_and_eval_read_through_it(
                     "--epochs", "1", "--width", "8", "--refiner", str(ref)])  # fmt: skip
     assert rc == 0 and json.loads((tmp_path / "crop" / "train.json").read_text())["refiner"] == str(ref)
     ckpt = tmp_path / "crop" / "heading_crop.pt"
-    with_ref = heading_eval.evaluate(data, ckpt, ["all"], "detector", refiner=ref)
-    without = heading_eval.evaluate(data, ckpt, ["all"], "detector")
-    assert with_ref["refiner"] == str(ref) and without["refiner"] is None
+    assert (tmp_path / "crop" / crop.REFINER_FILE).read_bytes() == ref.read_bytes()  # it travels with the model
+    with_ref = heading_eval.evaluate(data, ckpt, ["all"], "detector")  # by default, the refiner the model names
+    without = heading_eval.evaluate(data, ckpt, ["all"], "detector", refiner=None)
+    assert with_ref["refiner"] == str(tmp_path / "crop" / crop.REFINER_FILE) and without["refiner"] is None
     assert with_ref["all"]["n"] == without["all"]["n"] and with_ref["all"]["mae_deg"] != without["all"]["mae_deg"]
+    other = heading_eval.evaluate(data, ckpt, ["all"], "detector", refiner=ref)  # another one, by path
+    assert other["refiner"] == str(ref) and other["all"]["mae_deg"] == pytest.approx(with_ref["all"]["mae_deg"])
     # truth boxes are never refined
-    assert heading_eval.evaluate(data, ckpt, ["all"], "truth", refiner=ref)["refiner"] is None
+    assert heading_eval.evaluate(data, ckpt, ["all"], "truth")["refiner"] is None

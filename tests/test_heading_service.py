@@ -149,7 +149,7 @@ def test_core_uses_the_crop_model_when_the_frame_is_at_hand(tmp_path: Path) -> N
     np.testing.assert_allclose(pair[0], pair[1], atol=1e-4)
 
 
-def test_core_reads_the_crop_through_the_refiner_when_one_is_set(tmp_path: Path) -> None:
+def test_core_reads_the_crop_through_the_refiner_its_model_names(tmp_path: Path) -> None:
     from services.heading import crop, refiner
     from services.heading.baseline import Camera
     from services.heading.dataset import load_rows
@@ -158,26 +158,27 @@ def test_core_reads_the_crop_through_the_refiner_when_one_is_set(tmp_path: Path)
     cam = Camera.from_fov(640, 640)
     data = write(tmp_path / "img", generate(20, 7, cam), cam, 60.0, images=True)
     rows = load_rows(data)
-    ckpt = crop.save_crop(crop.train_crop(crop.crops_for(rows, data, rows.xyxy, cache_dir=None), rows.xyxy,
-                                          rows.heading_deg, rows, "geo", cam, epochs=1, width=8), tmp_path / "c.pt", 8, {})  # fmt: skip
+    model = crop.train_crop(crop.crops_for(rows, data, rows.xyxy, cache_dir=None), rows.xyxy, rows.heading_deg,
+                            rows, "geo", cam, epochs=1, width=8)  # fmt: skip
     wide = refiner.crops_for(rows, data, rows.xyxy, refiner.SIZE, None, "fill", refiner.PAD)
-    ref = refiner.save_refiner(refiner.train_refiner(wide, rows.xyxy, rows.xyxy, rows.width, rows.height, epochs=1,
-                                                     net_width=8), tmp_path / "r.pt", 8, {})  # fmt: skip
-    base = dict(weights=str(small_model(tmp_path / "h.json")), crop_weights=str(ckpt), refiner_weights=str(ref))
+    model.refiner = refiner.train_refiner(wide, rows.xyxy, rows.xyxy, rows.width, rows.height, epochs=1, net_width=8)
+    ckpt = crop.save_crop(model, tmp_path / "c.pt", 8, {})
+    assert (tmp_path / crop.REFINER_FILE).exists() and (tmp_path / crop.REFINER_FILE).with_suffix(".onnx").exists()
+    base = dict(weights=str(small_model(tmp_path / "h.json")), crop_weights=str(ckpt))
     image = render(cam, ugv_corners(4.0, 0.8, 0.3), 0)
     ys, xs = np.nonzero(image > 150)
     b = [float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())]
     seen: list[np.ndarray] = []
     on = HeadingCore.from_settings(HeadingSettings(**base))
     on.warm()
-    assert on._refiner is not None
-    real = on._refiner.refine
-    on._refiner.refine = lambda img, xyxy: seen.append(xyxy) or real(img, xyxy)  # type: ignore[method-assign]
+    assert on._crop.refiner is not None
+    real = on._crop.refiner.refine
+    on._crop.refiner.refine = lambda img, xyxy: seen.append(xyxy) or real(img, xyxy)
     off = HeadingCore.from_settings(HeadingSettings(**base, refiner=False))
     for k in range(3):
         got = on.update(detections(k, [b]), now_s=k * 0.033, image=image)
         want = off.update(detections(k, [b]), now_s=k * 0.033, image=image)
-    assert len(seen) == 3 and off._refiner is None and off._refiner_path is None
+    assert len(seen) == 3 and off._crop.refiner is None
     # the published box is the tracked one, whatever box the heading was read from
     assert got.targets[0].bbox_xyxy_px == pytest.approx(want.targets[0].bbox_xyxy_px)
     assert np.isfinite(got.targets[0].heading_deg)

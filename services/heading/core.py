@@ -27,7 +27,6 @@ from services.heading.tracker import Tracker, TrackerConfig
 
 SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
 SHIPPED_CROP = SHIPPED.with_name("heading_crop.pt")
-SHIPPED_REFINER = SHIPPED.with_name("heading_refiner.pt")
 
 
 def crop_path(settings: HeadingSettings) -> Path | None:
@@ -37,15 +36,6 @@ def crop_path(settings: HeadingSettings) -> Path | None:
     if settings.crop_weights:
         return Path(settings.crop_weights)  # asked for by name: a missing file is an error when it loads
     return SHIPPED_CROP if SHIPPED_CROP.exists() else None
-
-
-def refiner_path(settings: HeadingSettings) -> Path | None:
-    """The box refiner (refiner.py) the crop model reads through, or None (off, or none shipped)."""
-    if not settings.refiner:
-        return None
-    if settings.refiner_weights:
-        return Path(settings.refiner_weights)
-    return SHIPPED_REFINER if SHIPPED_REFINER.exists() else None
 
 
 @dataclass
@@ -74,13 +64,10 @@ class HeadingCore:
     _crop: Any = None
     _crop_path: Path | None = None
     _crop_size: tuple[int, int] | None = None
-    _refiner: Any = None
-    _refiner_path: Path | None = None
 
     def __post_init__(self) -> None:
         s = self.settings
         self._crop_path = crop_path(s)  # once: the shipped file's existence is not a per-frame question
-        self._refiner_path = refiner_path(s) if self._crop_path is not None else None
         self.tracker = Tracker(
             TrackerConfig(
                 high=s.track_high,
@@ -151,9 +138,8 @@ class HeadingCore:
         """Load the crop model now (torch + ONNX Runtime: seconds on a busy CPU), so a service that says it is up
         can answer its first frame at once and a stop signal is never held up behind an import."""
         if self._crop is None and self._crop_path is not None:
-            self._crop = importlib.import_module("services.heading.crop").load_crop(self._crop_path, None)
-        if self._refiner is None and self._refiner_path is not None:
-            self._refiner = importlib.import_module("services.heading.refiner").load_refiner(self._refiner_path)
+            load = importlib.import_module("services.heading.crop").load_crop
+            self._crop = load(self._crop_path, None, refiner=self.settings.refiner)
 
     def _crop_model(self, width: int, height: int) -> Any:
         """The crop model (crop.py; ONNX Runtime, torch to load it), loaded on first use unless `warm` ran, with
@@ -170,8 +156,7 @@ class HeadingCore:
     ) -> tuple[np.ndarray, np.ndarray]:
         if crop_model is not None and image is not None and image.shape[:2] == (det.height, det.width):
             mod = importlib.import_module("services.heading.crop")
-            if self._refiner is not None:  # the box the heading is read from, not the one that is tracked
-                xyxy = self._refiner.refine(image, xyxy)
+            xyxy = crop_model.read_boxes(image, xyxy)  # what the heading is read from; the tracked box is published
             crops = np.stack([crop_model.cut(image, b) for b in xyxy])
             n = len(xyxy)
             size = mod.ImageSize(np.full(n, float(det.width)), np.full(n, float(det.height)))

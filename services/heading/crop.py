@@ -32,6 +32,7 @@ SIZE = 48
 PAD = 0.15  # context around the box, as a share of its size
 HARD_VISIBLE = 0.8  # see hard_rows
 CACHE = Path("runs/heading_crop_cache")  # crops are keyed by dataset path and boxes
+REFINER_FILE = "heading_refiner.pt"  # a crop model's box refiner, beside its checkpoint (save_crop)
 EDGES = ("clip", "fill")  # see crop_box
 
 
@@ -247,6 +248,16 @@ class CropModel:
         self.edge, self.pad, self.size = edge, pad, size
         self.session = session  # an ONNX Runtime session of `net` (load_crop, when the .onnx is beside the .pt)
         self.cameras: list[Camera] | None = None  # per-row cameras (varied-pose evaluation), else `camera`
+        # The box refiner (refiner.py) this model was trained to read its detector boxes through, or None.
+        self.refiner: Any = None
+
+    def read_boxes(self, img: np.ndarray, xyxy: np.ndarray) -> np.ndarray:
+        """A frame's detector boxes as this model reads them: through its refiner when it has one."""
+        return xyxy if self.refiner is None else self.refiner.refine(img, xyxy)
+
+    def read_rows(self, rows: Rows, data_dir: str | Path, xyxy: np.ndarray) -> np.ndarray:
+        """`read_boxes` for a dataset's rows (crops read from its images, cached)."""
+        return xyxy if self.refiner is None else self.refiner.refine_rows(rows, data_dir, xyxy)
 
     def cut(self, img: np.ndarray, box: np.ndarray) -> np.ndarray:
         """One box's crop from a grayscale frame, as this model was trained on."""
@@ -431,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
             if refiner is not None and source == "detector":  # the boxes the service will read, refined
                 xyxy_d = xyxy_d.copy()
                 xyxy_d[ok_d] = refiner.refine_rows(part.take(ok_d), d, xyxy_d[ok_d])
+            # (the val/test report below reads these refined boxes too: as the service would)
             add(part, d, xyxy_d, ok_d, source)
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
         for _ in range(args.jitter):  # train-only extras: the report below reads the listed sources only
@@ -466,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
         aux_weight=args.aux_weight,
     )
     model.edge, model.pad, model.size = args.edge, args.pad, args.size
+    model.refiner = refiner
     report: dict[str, Any] = {
         "model": "crop",
         "features": args.features,
@@ -510,9 +523,29 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
     aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
             "width": width, "size": model.size, "pad": model.pad, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
+    if model.refiner is not None:  # it travels with the model: a copy beside the checkpoint, named in it
+        save_refiner_beside(model.refiner, Path(path).with_name(REFINER_FILE))
+        ckpt["refiner"] = REFINER_FILE
     torch.save(ckpt, str(path))
     export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]), model.size)
     return Path(path)
+
+
+def save_refiner_beside(refiner: Any, dest: Path) -> None:
+    """The refiner's checkpoint and ONNX export at `dest`: copied whole (its training record kept) when it came
+    from a file, else saved."""
+    import shutil
+
+    from services.heading.refiner import save_refiner
+
+    src = refiner.path
+    if src is None:
+        save_refiner(refiner, dest, refiner.net_width, {})
+        return
+    if Path(src).resolve() != dest.resolve():
+        for a, b in ((Path(src), dest), (Path(src).with_suffix(".onnx"), dest.with_suffix(".onnx"))):
+            if a.exists():
+                shutil.copyfile(a, b)
 
 
 def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
@@ -536,9 +569,10 @@ def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
     return path
 
 
-def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") -> CropModel:
+def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto", refiner: bool = True) -> CropModel:
     """`backend` auto: ONNX Runtime when `<name>.onnx` lies beside the checkpoint (0.8 against 2.6 ms per 3-crop
-    frame with its mirror, measured idle), else torch."""
+    frame with its mirror, measured idle), else torch. `refiner` False: leave out the box refiner the checkpoint
+    names (to measure what it buys)."""
     import torch
 
     # One thread: on shared cores, more threads made a 3-crop frame 3x slower (24.7 vs 8.1 ms median, measured).
@@ -556,4 +590,9 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto") ->
         session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
     norm = Normaliser.from_dict(ckpt["normaliser"])
     edge, pad, size = str(ckpt.get("edge", "clip")), float(ckpt.get("pad", PAD)), int(ckpt.get("size", SIZE))
-    return CropModel(net, norm, ckpt["features"], camera, session, edge, pad, size)
+    model = CropModel(net, norm, ckpt["features"], camera, session, edge, pad, size)
+    if ckpt.get("refiner") and refiner:
+        from services.heading.refiner import load_refiner
+
+        model.refiner = load_refiner(Path(path).with_name(str(ckpt["refiner"])), backend)
+    return model

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from services.heading.baseline import Camera, baseline_heading_deg, camera_for_dataset
-from services.heading.core import SHIPPED, SHIPPED_CROP, SHIPPED_REFINER, crop_path, refiner_path
+from services.heading.core import SHIPPED, SHIPPED_CROP, crop_path
 from services.heading.dataset import Rows, load_rows
 from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.groups import group_table, row_groups
@@ -47,16 +47,24 @@ def evaluate(
     pitch_deg: float = 20.0,
     plots: Path | None = None,
     worst: int = 0,
-    refiner: Path | None = None,
+    refiner: Path | str | None = "model",
 ) -> dict[str, Any]:
+    """`refiner` (crop models): "model", the box refiner the checkpoint names (if any); None, no refiner; a path,
+    that refiner instead. Only detector boxes are refined."""
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
     xyxy, matched = boxes_for(rows, data, boxes, detector_weights)
-    if refiner is not None and boxes == "detector":  # as the service does: every detector box refined first
+    model = None
+    if not isinstance(predictor, Predictor):  # a crop model (crop.py): it reads each box's pixels from the images
+        from services.heading.crop import load_crop
         from services.heading.refiner import load_refiner
 
-        xyxy = xyxy.copy()
-        xyxy[matched] = load_refiner(refiner).refine_rows(rows.take(matched), data, xyxy[matched])
+        model = load_crop(predictor, camera, refiner=refiner == "model")
+        if refiner not in (None, "model"):
+            model.refiner = load_refiner(refiner)
+        if boxes == "detector":  # as the service does: its detector boxes read through its refiner first
+            xyxy = xyxy.copy()
+            xyxy[matched] = model.read_rows(rows.take(matched), data, xyxy[matched])
     cams = row_cameras(rows, camera)
     if cams is None:
         baseline = baseline_heading_deg(xyxy, camera)
@@ -71,10 +79,8 @@ def evaluate(
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return predictor.predict(x[keep])
-    else:  # a crop model (crop.py): it reads each box's pixels from the dataset's images
-        from services.heading.crop import load_crop
-
-        model = load_crop(predictor, camera)
+    else:
+        assert model is not None
         crops = model.crops(rows, data, xyxy)
         info = {"features": model.features, "members": 1, "model": "crop"}
 
@@ -83,7 +89,8 @@ def evaluate(
             return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
 
     report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
-    report["refiner"] = str(refiner) if refiner is not None and boxes == "detector" else None
+    used = model is not None and model.refiner is not None and boxes == "detector"
+    report["refiner"] = str(model.refiner.path) if used and model is not None else None
     groups = row_groups(rows, xyxy)
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
@@ -187,8 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--refiner",
         default=None,
-        help=f"box refiner applied to detector boxes first (default: what the service runs, the shipped "
-        f"{SHIPPED_REFINER.name} when there is one; 'none': off)",
+        help="box refiner for the detector boxes (default: the one the crop model names, if any; 'none': off)",
     )
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
@@ -205,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         args.pitch_deg,
         Path(args.plots) if args.plots else None,
         args.worst,
-        None if args.refiner == "none" else Path(args.refiner) if args.refiner else refiner_path(HeadingSettings()),
+        None if args.refiner == "none" else Path(args.refiner) if args.refiner else "model",
     )
     report["weights"] = str(weights)
     print(json.dumps(report))

@@ -91,8 +91,9 @@ def build(width: int = 32) -> Any:
 
 
 class BoxRefiner:
-    def __init__(self, net: Any, session: Any = None, pad: float = PAD, size: int = SIZE) -> None:
-        self.net, self.session, self.pad, self.size = net, session, pad, size
+    def __init__(self, net: Any, session: Any = None, pad: float = PAD, size: int = SIZE, net_width: int = 32) -> None:
+        self.net, self.session, self.pad, self.size, self.net_width = net, session, pad, size, net_width
+        self.path: Path | None = None  # the checkpoint it was loaded from (save_crop copies it whole)
 
     def _net(self, img: np.ndarray, box: np.ndarray) -> np.ndarray:
         if self.session is not None:
@@ -181,7 +182,7 @@ def train_refiner(
             sched.step()
             total += float(loss.detach()) * len(idx)
         log.info("refiner epoch %d/%d  train loss %.5f", epoch + 1, epochs, total / len(y))
-    return BoxRefiner(net)
+    return BoxRefiner(net, net_width=net_width)
 
 
 def iou_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -239,7 +240,9 @@ def load_refiner(path: str | Path, backend: str = "auto") -> BoxRefiner:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = opts.inter_op_num_threads = 1
         session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
-    return BoxRefiner(net, session, float(ckpt["pad"]), int(ckpt["size"]))
+    model = BoxRefiner(net, session, float(ckpt["pad"]), int(ckpt["size"]), int(ckpt["width"]))
+    model.path = Path(path)
+    return model
 
 
 def training_rows(
