@@ -569,6 +569,19 @@ def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
     return path
 
 
+def onnx_session(path: str | Path, backend: str) -> Any:
+    """An ONNX Runtime session (one thread) of the `.onnx` beside a checkpoint: with backend "onnx", or "auto"
+    when the file is there; else None (torch)."""
+    onnx = Path(path).with_suffix(".onnx")
+    if not (backend == "onnx" or (backend == "auto" and onnx.exists())):
+        return None
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    return ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
+
+
 def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto", refiner: bool = True) -> CropModel:
     """`backend` auto: ONNX Runtime when `<name>.onnx` lies beside the checkpoint (0.8 against 2.6 ms per 3-crop
     frame with its mirror, measured idle), else torch. `refiner` False: leave out the box refiner the checkpoint
@@ -580,14 +593,7 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto", re
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
     net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]), int(ckpt.get("aux", 0)))
     net.load_state_dict(ckpt["state"])
-    onnx = Path(path).with_suffix(".onnx")
-    session = None
-    if backend == "onnx" or (backend == "auto" and onnx.exists()):
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = opts.inter_op_num_threads = 1
-        session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
+    session = onnx_session(path, backend)
     norm = Normaliser.from_dict(ckpt["normaliser"])
     edge, pad, size = str(ckpt.get("edge", "clip")), float(ckpt.get("pad", PAD)), int(ckpt.get("size", SIZE))
     model = CropModel(net, norm, ckpt["features"], camera, session, edge, pad, size)

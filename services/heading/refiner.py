@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from services.heading.crop import CACHE, crops_for, jitter, merged, mirror
+from services.heading.crop import CACHE, crops_for, jitter, merged, mirror, onnx_session
 from services.heading.dataset import Rows, concat
 
 log = logging.getLogger("heading.refiner")
@@ -232,15 +232,7 @@ def load_refiner(path: str | Path, backend: str = "auto") -> BoxRefiner:
         raise ValueError(f"{path}: not a heading box refiner checkpoint (kind {ckpt.get('kind')!r})")
     net = build(int(ckpt["width"]))
     net.load_state_dict(ckpt["state"])
-    onnx = Path(path).with_suffix(".onnx")
-    session = None
-    if backend == "onnx" or (backend == "auto" and onnx.exists()):
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = opts.inter_op_num_threads = 1
-        session = ort.InferenceSession(str(onnx), opts, providers=["CPUExecutionProvider"])
-    model = BoxRefiner(net, session, float(ckpt["pad"]), int(ckpt["size"]), int(ckpt["width"]))
+    model = BoxRefiner(net, onnx_session(path, backend), float(ckpt["pad"]), int(ckpt["size"]), int(ckpt["width"]))
     model.path = Path(path)
     return model
 
