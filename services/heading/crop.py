@@ -230,6 +230,22 @@ def offset(features: str, box: np.ndarray) -> np.ndarray:
     return ModelConfig(features, residual=features == "geo").offset_deg(box)
 
 
+def run_net(net: Any, session: Any, img: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """A two-input network (`img`, `box`; the crop model's and the refiner's) on a batch, float64 out: in its
+    ONNX Runtime session when there is one, else in torch without gradients, 512 at a time."""
+    box = np.asarray(box, np.float32)
+    if session is not None:
+        return np.asarray(session.run(None, {"img": img, "box": box})[0], np.float64)
+    import torch
+
+    net.eval()
+    with torch.no_grad():
+        parts = [
+            net(torch.from_numpy(img[k : k + 512]), torch.from_numpy(box[k : k + 512])) for k in range(0, len(img), 512)
+        ]
+    return torch.cat(parts).numpy().astype(np.float64)
+
+
 class CropModel:
     def __init__(
         self,
@@ -278,21 +294,6 @@ class CropModel:
     def _box(self, xyxy: np.ndarray, rows: Rows | ImageSize) -> np.ndarray:
         return self.norm.x(self._raw(xyxy, rows))
 
-    def _net(self, img: np.ndarray, box: np.ndarray) -> np.ndarray:
-        """(B, 1, S, S) float images in [0, 1] and (B, F) standardised box features -> (B,) standardised."""
-        if self.session is not None:
-            out = self.session.run(None, {"img": img, "box": box.astype(np.float32)})[0]
-            return np.asarray(out, np.float64)
-        import torch
-
-        self.net.eval()
-        with torch.no_grad():
-            parts = [
-                self.net(torch.from_numpy(img[k : k + 512]), torch.from_numpy(box[k : k + 512]))
-                for k in range(0, len(img), 512)
-            ]
-        return torch.cat(parts).numpy().astype(np.float64)
-
     def predict(self, crops: np.ndarray, xyxy: np.ndarray, rows: Rows | ImageSize, tta: bool = True) -> np.ndarray:
         """(N, S, S) crops and their (N, 4) boxes -> (N,) degrees. With `tta`, the mirrored view goes through the
         network in the same batch (one call per frame: per-call overhead, not arithmetic, dominates 3 crops)."""
@@ -304,7 +305,8 @@ class CropModel:
             views.append((crops[:, :, ::-1], mirror(xyxy, rows.width)))
         raw = [self._raw(b, rows) for _, b in views]
         img = np.concatenate([c for c, _ in views])[:, None].astype(np.float32) / np.float32(255.0)
-        pred = self._net(np.ascontiguousarray(img), np.concatenate([self.norm.x(r) for r in raw]))
+        # (B, 1, S, S) images in [0, 1] and (B, F) standardised box features -> (B,) standardised headings
+        pred = run_net(self.net, self.session, np.ascontiguousarray(img), np.concatenate([self.norm.x(r) for r in raw]))
         outs = [
             sign * (self.norm.y_inverse(pred[k * n : (k + 1) * n]) + offset(self.features, r))
             for k, (sign, r) in enumerate(zip((1.0, -1.0), raw, strict=False))
@@ -524,28 +526,11 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
     ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
             "width": width, "size": model.size, "pad": model.pad, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
     if model.refiner is not None:  # it travels with the model: a copy beside the checkpoint, named in it
-        save_refiner_beside(model.refiner, Path(path).with_name(REFINER_FILE))
+        model.refiner.save_copy(Path(path).with_name(REFINER_FILE))
         ckpt["refiner"] = REFINER_FILE
     torch.save(ckpt, str(path))
     export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]), model.size)
     return Path(path)
-
-
-def save_refiner_beside(refiner: Any, dest: Path) -> None:
-    """The refiner's checkpoint and ONNX export at `dest`: copied whole (its training record kept) when it came
-    from a file, else saved."""
-    import shutil
-
-    from services.heading.refiner import save_refiner
-
-    src = refiner.path
-    if src is None:
-        save_refiner(refiner, dest, refiner.net_width, {})
-        return
-    if Path(src).resolve() != dest.resolve():
-        for a, b in ((Path(src), dest), (Path(src).with_suffix(".onnx"), dest.with_suffix(".onnx"))):
-            if a.exists():
-                shutil.copyfile(a, b)
 
 
 def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:

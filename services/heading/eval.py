@@ -89,8 +89,8 @@ def evaluate(
             return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
 
     report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
-    used = model is not None and model.refiner is not None and boxes == "detector"
-    report["refiner"] = str(model.refiner.path) if used and model is not None else None
+    refiner_used = model.refiner if model is not None and boxes == "detector" else None
+    report["refiner"] = str(refiner_used.path) if refiner_used is not None else None
     groups = row_groups(rows, xyxy)
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split

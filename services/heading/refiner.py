@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from services.heading.crop import CACHE, crops_for, jitter, merged, mirror, onnx_session
+from services.heading.crop import CACHE, crop_box, crops_for, jitter, merged, mirror, onnx_session, run_net
 from services.heading.dataset import Rows, concat
 
 log = logging.getLogger("heading.refiner")
@@ -93,20 +93,20 @@ def build(width: int = 32) -> Any:
 class BoxRefiner:
     def __init__(self, net: Any, session: Any = None, pad: float = PAD, size: int = SIZE, net_width: int = 32) -> None:
         self.net, self.session, self.pad, self.size, self.net_width = net, session, pad, size, net_width
-        self.path: Path | None = None  # the checkpoint it was loaded from (save_crop copies it whole)
+        self.path: Path | None = None  # the checkpoint it was loaded from (save_copy copies it whole)
 
-    def _net(self, img: np.ndarray, box: np.ndarray) -> np.ndarray:
-        if self.session is not None:
-            return np.asarray(self.session.run(None, {"img": img, "box": box})[0], np.float64)
-        import torch
+    def save_copy(self, dest: Path) -> None:
+        """This refiner's checkpoint and ONNX export at `dest`: copied whole (its training record kept) when it
+        came from a file, else saved."""
+        import shutil
 
-        self.net.eval()
-        with torch.no_grad():
-            parts = [
-                self.net(torch.from_numpy(img[k : k + 512]), torch.from_numpy(box[k : k + 512]))
-                for k in range(0, len(img), 512)
-            ]
-        return torch.cat(parts).numpy().astype(np.float64)
+        if self.path is None:
+            save_refiner(self, dest, self.net_width, {})
+            return
+        if self.path.resolve() != dest.resolve():
+            for a, b in ((self.path, dest), (self.path.with_suffix(".onnx"), dest.with_suffix(".onnx"))):
+                if a.exists():
+                    shutil.copyfile(a, b)
 
     def refine_crops(self, crops: np.ndarray, xyxy: np.ndarray, width: np.ndarray, height: np.ndarray) -> np.ndarray:
         """(N, S, S) crops cut around (N, 4) boxes -> (N, 4) refined boxes; the mirrored view averaged in."""
@@ -115,14 +115,12 @@ class BoxRefiner:
         n = len(crops)
         img = np.concatenate([crops, crops[:, :, ::-1]])[:, None].astype(np.float32) / np.float32(255.0)
         box = np.concatenate([box_inputs(xyxy, width, height), box_inputs(mirror(xyxy, width), width, height)])
-        out = self._net(np.ascontiguousarray(img), box)
+        out = run_net(self.net, self.session, np.ascontiguousarray(img), box)
         delta = (out[:n] + mirror_offsets(out[n:])) / 2
         return apply(xyxy.astype(float), delta)
 
     def refine(self, img: np.ndarray, xyxy: np.ndarray) -> np.ndarray:
         """One grayscale frame's (N, 4) boxes -> refined boxes (the heading service's path)."""
-        from services.heading.crop import crop_box
-
         xyxy = np.asarray(xyxy, float).reshape(-1, 4)
         crops = (
             np.stack([crop_box(img, b, self.size, "fill", self.pad) for b in xyxy])
@@ -248,7 +246,7 @@ def training_rows(
     shrink: float,
 ) -> tuple[Rows, np.ndarray, np.ndarray]:
     """One dataset's (rows, input boxes, true boxes): the detector's boxes, `copies` jittered true boxes, the
-    union boxes of overlapping pairs; clean rows only (the eval leaves the flagged ones out)."""
+    union boxes of overlapping pairs, in that order; clean rows only (the eval leaves the flagged ones out)."""
     rows_l, inp_l = [part.take(det_ok & part.clean)], [det_xyxy[det_ok & part.clean]]
     clean = part.take(part.clean)
     for _ in range(copies):
@@ -299,10 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         crops = crops_for(rows, d, inp, SIZE, CACHE, "fill", PAD)
         tr = rows.split == "train"
         train.append((crops[tr], inp[tr], truth[tr], rows.width[tr], rows.height[tr]))
-        ev = (part.split != "train") & part.clean & det_ok
-        ev_rows = part.take(ev)
-        held.append((crops_for(ev_rows, d, det_xyxy[ev], SIZE, CACHE, "fill", PAD), det_xyxy[ev], ev_rows.xyxy,
-                     ev_rows.width, ev_rows.height))  # fmt: skip
+        ev = ~tr & (np.arange(len(rows)) < int((det_ok & part.clean).sum()))  # the detector's boxes come first
+        held.append((crops[ev], inp[ev], truth[ev], rows.width[ev], rows.height[ev]))
         log.info("%s: %d train boxes (%.0f s)", d, int(tr.sum()), time.monotonic() - t0)
     cat = [np.concatenate(x) for x in zip(*train, strict=True)]
     t0 = time.monotonic()
