@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import subprocess
@@ -142,6 +143,8 @@ def test_train_then_eval_prints_every_key(tmp_path: Path) -> None:
         str(tmp_path / "plots"),
         "--worst",
         "3",
+        "--predictions",
+        str(tmp_path / "pred.csv"),
     )
     report = json.loads(out)
     entry = report["all"]
@@ -160,6 +163,16 @@ def test_train_then_eval_prints_every_key(tmp_path: Path) -> None:
     assert entry["n"] == 300 - 1 - entry["cut_off"] and entry["baseline"]["n"] == entry["n"]
     assert entry["rmse_deg"] == pytest.approx(math.sqrt(entry["mse_deg2"]))
     assert all(Path(p).stat().st_size > 1000 for p in report["plots"])
+    over = entry["over_deg"]
+    assert over["0.25"] >= over["0.5"] >= over["1.0"] and (over["0.5"] > 0) == (entry["max_abs_deg"] > 0.5)
+    with open(report["predictions"]) as f:
+        lines = list(csv.DictReader(f))
+    assert len(lines) == entry["n"] and {ln["split"] for ln in lines} == {"all"}
+    err = np.array([float(ln["error_deg"]) for ln in lines])
+    assert np.abs(err).max() == pytest.approx(entry["max_abs_deg"], abs=1e-5)
+    assert np.abs(err).mean() == pytest.approx(entry["mae_deg"], abs=1e-6)
+    assert entry["p99_abs_deg"] == pytest.approx(np.percentile(np.abs(err), 99), abs=1e-5)
+    assert over["0.25"] == int((np.abs(err) > 0.25).sum())
 
 
 def test_shipped_weights_load_and_are_small() -> None:

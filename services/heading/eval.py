@@ -4,7 +4,9 @@ Prints one JSON object: per evaluated split (`val`, `test` or `all`) the network
 rmse_deg / max_abs_deg / n, the baseline's under `baseline`, the rows left out (`occluded`, `cut_off`) and, with
 detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`), the error per kind of row
 (`groups`: overlapping, partly hidden, at the border, plain; see groups.py); with `--worst N`, the N rows with
-the largest errors (`worst`). It also draws the paper's two figures for the first split: absolute error
+the largest errors (`worst`); the rows over 0.25 / 0.5 / 1 deg (`over_deg`: the max target is a count of zero over
+0.5, and the count says more than the max alone) and the 99th percentile (`p99_abs_deg`); with `--predictions
+CSV`, every scored row (its split, its line in frames.csv, image, truth, prediction, box, groups). It also draws the paper's two figures for the first split: absolute error
 across the set, and predicted against true.
 """
 
@@ -48,6 +50,7 @@ def evaluate(
     plots: Path | None = None,
     worst: int = 0,
     refiner: Path | str | None = "model",
+    predictions: Path | None = None,
 ) -> dict[str, Any]:
     """`refiner` (crop models): "model", the box refiner the checkpoint names (if any); None, no refiner; a path,
     that refiner instead. Only detector boxes are refined."""
@@ -92,6 +95,7 @@ def evaluate(
     refiner_used = model.refiner if model is not None and boxes == "detector" else None
     report["refiner"] = str(refiner_used.path) if refiner_used is not None else None
     groups = row_groups(rows, xyxy)
+    scored = []
     for split in splits:
         in_split = np.ones(len(rows), bool) if split == "all" else rows.split == split
         keep = in_split & rows.clean & matched
@@ -103,6 +107,7 @@ def evaluate(
         entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
         entry["groups"] = group_table(groups, keep, mean - true)
+        entry.update(tail(mean - true))
         if info["members"] > 1:
             err = np.abs(mean - true)
             entry["mean_std_deg"] = float(std.mean()) if std.size else float("nan")
@@ -110,9 +115,58 @@ def evaluate(
         if worst > 0:
             entry["worst"] = worst_rows(rows, xyxy, keep, mean, worst)
         report[split] = entry
+        scored.append((split, keep, mean))
         if plots is not None and split == ("test" if "test" in splits else splits[0]):
             report["plots"] = draw(plots, split, mean, true)
+    if predictions is not None:
+        report["predictions"] = str(write_predictions(predictions, rows, xyxy, groups, scored))
     return report
+
+
+TAIL_DEG = (0.25, 0.5, 1.0)
+
+
+def tail(err: np.ndarray) -> dict[str, Any]:
+    """How many rows lie past each of TAIL_DEG, and the 99th percentile of |error|."""
+    e = np.abs(np.asarray(err, float))
+    return {
+        "over_deg": {str(t): int((e > t).sum()) for t in TAIL_DEG},
+        "p99_abs_deg": float(np.percentile(e, 99)) if e.size else float("nan"),
+    }
+
+
+def write_predictions(
+    path: Path, rows: Rows, xyxy: np.ndarray, groups: dict[str, np.ndarray], scored: list[tuple[str, Any, Any]]
+) -> Path:
+    """One CSV line per scored row and split: enough to average models, or to find a row's image again."""
+    import csv
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(groups)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(
+            ["split", "row", "image", "frame", "true_deg", "pred_deg", "error_deg", "x1", "y1", "x2", "y2", *names]
+        )
+        for split, keep, pred in scored:
+            for k, i in enumerate(np.flatnonzero(keep)):
+                true = float(rows.heading_deg[i])
+                box = [f"{v:.2f}" for v in xyxy[i]]
+                flags = [int(groups[g][i]) for g in names]
+                w.writerow(
+                    [
+                        split,
+                        i,
+                        rows.image[i],
+                        rows.frame[i],
+                        f"{true:.6f}",
+                        f"{pred[k]:.6f}",
+                        f"{pred[k] - true:.6f}",
+                        *box,
+                        *flags,
+                    ]
+                )
+    return path
 
 
 def worst_rows(rows: Rows, xyxy: np.ndarray, keep: np.ndarray, pred: np.ndarray, n: int) -> list[dict[str, Any]]:
@@ -191,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plots", default="runs/heading_eval", help="folder for the PNGs ('' for none)")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
     p.add_argument("--worst", type=int, default=0, help="list the N rows with the largest errors per split")
+    p.add_argument("--predictions", default=None, help="CSV to write every scored row's prediction to")
     p.add_argument(
         "--refiner",
         default=None,
@@ -212,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.plots) if args.plots else None,
         args.worst,
         None if args.refiner == "none" else Path(args.refiner) if args.refiner else "model",
+        Path(args.predictions) if args.predictions else None,
     )
     report["weights"] = str(weights)
     print(json.dumps(report))
