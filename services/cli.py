@@ -32,6 +32,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study heading-seeds": ("services.heading.study:main", "the paper's seed study: MaxAE/MAE/RMSE over N seeds"),
     "train heading-crop": ("services.heading.crop:main", "train the heading crop CNN (box crop + features) on images"),
     "train heading-refiner": ("services.heading.refiner:main", "train the box refiner run before the heading crop CNN"),
+    "build heading-ensemble": (
+        "services.heading.ensemble:main",
+        "average crop models as one (heading_crop.pt + .onnx)",
+    ),
     "eval collision": ("services.collision.evaluate:eval_main", "collision accuracy/precision/recall/f1/auc"),
     "bench collision": ("services.collision.evaluate:bench_main", "collision inference ms per frame on CPU"),
     "train landing": ("services.landing.train:main", "train the learned landing-pad model"),

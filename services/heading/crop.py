@@ -576,6 +576,10 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto", re
     # One thread: on shared cores, more threads made a 3-crop frame 3x slower (24.7 vs 8.1 ms median, measured).
     torch.set_num_threads(1)
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    if "ensemble" in ckpt:  # several crop models averaged as one network (ensemble.py)
+        from services.heading.ensemble import load_ensemble
+
+        return load_ensemble(ckpt, Path(path), camera, backend)
     net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]), int(ckpt.get("aux", 0)))
     net.load_state_dict(ckpt["state"])
     session = onnx_session(path, backend)

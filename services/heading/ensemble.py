@@ -1,0 +1,135 @@
+"""Several crop models averaged as one network: `uavugv build heading-ensemble --members A.pt,B.pt --out DIR`.
+
+Two crop models trained alike but for the seed or a set of data err differently on the partly hidden UGVs, and
+their mean has lower MAE and RMSE than either (heading card). `EnsembleNet` holds the members' networks and
+their own input and output scalings, so the mean is one network: one ONNX Runtime call per frame, and the
+service, `eval heading` and the closed loop load it as they load one crop model (`load_crop`, the same
+`heading_crop.pt` name). The members must cut their crops alike (size, context, border handling) and read the
+boxes alike (no box refiner), since the ensemble cuts each crop once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.heading.crop import CropModel, build, export_onnx, onnx_session
+from services.heading.features import FEATURE_SETS, Normaliser
+
+CUT = ("features", "size", "pad", "edge")  # what every member must share
+
+
+def ensemble_net(nets: list[Any], norms: list[Normaliser]) -> Any:
+    """The members' mean heading in degrees, from raw box features: each member standardises its own input and
+    scales its own output back, as CropModel does around one network."""
+    import torch
+    from torch import nn
+
+    class EnsembleNet(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.members = nn.ModuleList(nets)
+            self.register_buffer("mean", torch.tensor(np.stack([n.mean for n in norms]), dtype=torch.float32))
+            self.register_buffer("std", torch.tensor(np.stack([n.std for n in norms]), dtype=torch.float32))
+            self.register_buffer("y_mean", torch.tensor([n.y_mean for n in norms], dtype=torch.float32))
+            self.register_buffer("y_std", torch.tensor([n.y_std for n in norms], dtype=torch.float32))
+
+        def forward(self, img: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
+            outs = [
+                net(img, (box - self.mean[k]) / self.std[k]) * self.y_std[k] + self.y_mean[k]
+                for k, net in enumerate(self.members)
+            ]
+            return torch.stack(outs).mean(0)
+
+    return EnsembleNet()
+
+
+def combine(members: list[CropModel]) -> CropModel:
+    """One CropModel whose network is the members' mean (its own scaling is the identity)."""
+    if len(members) < 2:
+        raise ValueError("an ensemble needs at least two members")
+    if any(not hasattr(m.net, "conv") for m in members):
+        raise ValueError("a member is itself an ensemble: list its members instead")
+    first = members[0]
+    for m in members[1:]:
+        for key in CUT:
+            if getattr(m, key) != getattr(first, key):
+                raise ValueError(f"members differ in {key}: {getattr(first, key)!r} and {getattr(m, key)!r}")
+    if any(m.refiner is not None for m in members):
+        raise ValueError("a member reads its boxes through a refiner: the ensemble cuts one crop per box for all")
+    n_box = len(FEATURE_SETS[first.features])
+    net = ensemble_net([m.net for m in members], [m.norm for m in members])
+    return CropModel(
+        net, Normaliser.identity(n_box), first.features, first.camera, None, first.edge, first.pad, first.size
+    )
+
+
+def member_entry(model: CropModel) -> dict[str, Any]:
+    aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
+    width = int(model.net.conv[2].out_channels)
+    return {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "width": width, "aux": aux}
+
+
+def save_ensemble(members: list[CropModel], path: Path, sources: list[dict[str, Any]]) -> Path:
+    """A crop checkpoint that holds its members (`ensemble`), and its ONNX export beside it."""
+    import torch
+
+    model = combine(members)
+    first = members[0]
+    ckpt = {"ensemble": [member_entry(m) for m in members], "sources": sources}
+    ckpt.update({key: getattr(first, key) for key in CUT})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(ckpt, str(path))
+    export_onnx(model.net, path.with_suffix(".onnx"), len(FEATURE_SETS[first.features]), first.size)
+    return path
+
+
+def load_ensemble(ckpt: dict[str, Any], path: Path, camera: Any, backend: str) -> CropModel:
+    """The CropModel of a checkpoint written by save_ensemble (load_crop calls this when it finds `ensemble`)."""
+    n_box = len(FEATURE_SETS[ckpt["features"]])
+    members = []
+    for entry in ckpt["ensemble"]:
+        net = build(n_box, int(entry["width"]), int(entry["aux"]))
+        net.load_state_dict(entry["state"])
+        norm = Normaliser.from_dict(entry["normaliser"])
+        members.append(CropModel(net, norm, ckpt["features"], camera, None, ckpt["edge"], ckpt["pad"], ckpt["size"]))
+    model = combine(members)
+    model.session = onnx_session(path, backend)
+    return model
+
+
+def main(argv: list[str] | None = None) -> int:
+    from services.heading.crop import load_crop
+
+    p = argparse.ArgumentParser(prog="uavugv build heading-ensemble", description=__doc__)
+    p.add_argument("--members", required=True, help="crop checkpoints (heading_crop.pt), comma-separated")
+    p.add_argument("--out", required=True, help="folder for heading_crop.pt / .onnx / ensemble.json")
+    args = p.parse_args(argv)
+    paths = [Path(m) for m in args.members.split(",") if m]
+    missing = [str(m) for m in paths if not m.exists()]
+    if missing:
+        raise SystemExit(f"no such checkpoint: {', '.join(missing)}")
+    try:
+        members = [load_crop(m, None, backend="torch") for m in paths]
+        sources = [{"path": str(m), "sha256": hashlib.sha256(m.read_bytes()).hexdigest()} for m in paths]
+        out = save_ensemble(members, Path(args.out) / "heading_crop.pt", sources)
+    except ValueError as e:
+        raise SystemExit(f"cannot combine {args.members}: {e}") from e
+    summary = {
+        "out": str(out),
+        "members": sources,
+        "bytes": out.stat().st_size + out.with_suffix(".onnx").stat().st_size,
+    }
+    (out.parent / "ensemble.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
