@@ -85,7 +85,9 @@ def evaluate(
     else:
         assert model is not None
         crops = model.crops(rows, data, xyxy)
-        info = {"features": model.features, "members": 1, "model": "crop"}
+        # `members` counts box-model members (their spread is `mean_std_deg`); an averaged crop model's networks
+        # are `crop_members` (ensemble.py)
+        info = {"features": model.features, "members": 1, "model": "crop", "crop_members": crop_members(model)}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             model.cameras = None if cams is None else [cams[i] for i in np.flatnonzero(keep)]
@@ -121,6 +123,11 @@ def evaluate(
     if predictions is not None:
         report["predictions"] = str(write_predictions(predictions, rows, xyxy, groups, scored))
     return report
+
+
+def crop_members(model: Any) -> int:
+    members = getattr(model.net, "members", None)
+    return 1 if members is None else len(members)
 
 
 TAIL_DEG = (0.25, 0.5, 1.0)
