@@ -6,8 +6,8 @@ detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`misse
 (`groups`: overlapping, partly hidden, at the border, plain; see groups.py); with `--worst N`, the N rows with
 the largest errors (`worst`); the rows over 0.25 / 0.5 / 1 deg (`over_deg`: the max target is a count of zero over
 0.5, and the count says more than the max alone) and the 99th percentile (`p99_abs_deg`); with `--predictions
-CSV`, every scored row (its split, its line in frames.csv, image, truth, prediction, box, groups). It also draws the paper's two figures for the first split: absolute error
-across the set, and predicted against true.
+CSV`, every scored row (its split, its line in frames.csv, image, frame, truth, prediction, box, groups). It also
+draws the paper's two figures for the first split: absolute error across the set, and predicted against true.
 """
 
 from __future__ import annotations
