@@ -70,7 +70,6 @@ def test_the_cli_builds_it_and_the_heading_service_core_runs_it(two_models, tmp_
     from test_heading_service import detections, small_model
 
     from services.heading.core import HeadingCore
-    from services.heading.eval import crop_members
     from services.heading.settings import HeadingSettings
     from services.heading.synth import render, ugv_corners
 
@@ -88,7 +87,8 @@ def test_the_cli_builds_it_and_the_heading_service_core_runs_it(two_models, tmp_
     summary = json.loads(out.stdout)
     assert [m["path"] for m in summary["members"]] == [str(p) for p in paths]
     assert (tmp_path / "e" / "ensemble.json").exists() and (tmp_path / "e" / "heading_crop.onnx").exists()
-    assert crop_members(crop.load_crop(summary["out"], None)) == 2 and crop_members(crop.load_crop(paths[0], None)) == 1
+    assert ensemble.network_count(crop.load_crop(summary["out"], None)) == 2
+    assert ensemble.network_count(crop.load_crop(paths[0], None)) == 1
     bad = subprocess.run(
         [*run, "--members", f"{paths[0]},{tmp_path / 'nope.pt'}", "--out", str(tmp_path / "x")],
         cwd=ROOT,

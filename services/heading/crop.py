@@ -522,15 +522,28 @@ def save_crop(model: CropModel, path: str | Path, width: int, metrics: dict[str,
     """The checkpoint, and beside it its ONNX export (what load_crop runs when onnxruntime is there)."""
     import torch
 
-    aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
-    ckpt = {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "features": model.features,
-            "width": width, "size": model.size, "pad": model.pad, "edge": model.edge, "aux": aux, "metrics": metrics}  # fmt: skip
+    ckpt = {**net_record(model, width), "features": model.features, "size": model.size, "pad": model.pad,
+            "edge": model.edge, "metrics": metrics}  # fmt: skip
     if model.refiner is not None:  # it travels with the model: a copy beside the checkpoint, named in it
         model.refiner.save_copy(Path(path).with_name(REFINER_FILE))
         ckpt["refiner"] = REFINER_FILE
     torch.save(ckpt, str(path))
     export_onnx(model.net, Path(path).with_suffix(".onnx"), len(FEATURE_SETS[model.features]), model.size)
     return Path(path)
+
+
+def net_record(model: CropModel, width: int) -> dict[str, Any]:
+    """What rebuilds one crop network: its weights, its scalings, and the shape `build` needs (save_crop, and
+    each member of an ensemble)."""
+    aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
+    return {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "width": width, "aux": aux}
+
+
+def rebuild(record: dict[str, Any], features: str) -> tuple[Any, Normaliser]:
+    """The network and scalings of a net_record."""
+    net = build(len(FEATURE_SETS[features]), int(record["width"]), int(record.get("aux", 0)))
+    net.load_state_dict(record["state"])
+    return net, Normaliser.from_dict(record["normaliser"])
 
 
 def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
@@ -580,10 +593,8 @@ def load_crop(path: str | Path, camera: Camera | None, backend: str = "auto", re
         from services.heading.ensemble import load_ensemble
 
         return load_ensemble(ckpt, Path(path), camera, backend)
-    net = build(len(FEATURE_SETS[ckpt["features"]]), int(ckpt["width"]), int(ckpt.get("aux", 0)))
-    net.load_state_dict(ckpt["state"])
+    net, norm = rebuild(ckpt, ckpt["features"])
     session = onnx_session(path, backend)
-    norm = Normaliser.from_dict(ckpt["normaliser"])
     edge, pad, size = str(ckpt.get("edge", "clip")), float(ckpt.get("pad", PAD)), int(ckpt.get("size", SIZE))
     model = CropModel(net, norm, ckpt["features"], camera, session, edge, pad, size)
     if ckpt.get("refiner") and refiner:

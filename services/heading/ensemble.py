@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from services.heading.crop import CropModel, build, export_onnx, onnx_session
+from services.heading.crop import CropModel, export_onnx, net_record, onnx_session, rebuild
 from services.heading.features import FEATURE_SETS, Normaliser
 
 CUT = ("features", "size", "pad", "edge")  # what every member must share
@@ -54,7 +54,7 @@ def combine(members: list[CropModel]) -> CropModel:
     """One CropModel whose network is the members' mean (its own scaling is the identity)."""
     if len(members) < 2:
         raise ValueError("an ensemble needs at least two members")
-    if any(not hasattr(m.net, "conv") for m in members):
+    if any(network_count(m) > 1 for m in members):
         raise ValueError("a member is itself an ensemble: list its members instead")
     first = members[0]
     for m in members[1:]:
@@ -70,10 +70,14 @@ def combine(members: list[CropModel]) -> CropModel:
     )
 
 
-def member_entry(model: CropModel) -> dict[str, Any]:
-    aux = 0 if model.net.aux is None else int(model.net.aux.out_features)
-    width = int(model.net.conv[2].out_channels)
-    return {"state": model.net.state_dict(), "normaliser": model.norm.to_dict(), "width": width, "aux": aux}
+def network_count(model: CropModel) -> int:
+    """How many crop networks a model averages: 1 for one crop model (EnsembleNet holds `members`)."""
+    members = getattr(model.net, "members", None)
+    return 1 if members is None else len(members)
+
+
+def member_record(model: CropModel) -> dict[str, Any]:
+    return net_record(model, int(model.net.conv[2].out_channels))  # conv[2]: the layer `build` gives `width`
 
 
 def save_ensemble(members: list[CropModel], path: Path, sources: list[dict[str, Any]]) -> Path:
@@ -82,7 +86,7 @@ def save_ensemble(members: list[CropModel], path: Path, sources: list[dict[str, 
 
     model = combine(members)
     first = members[0]
-    ckpt = {"ensemble": [member_entry(m) for m in members], "sources": sources}
+    ckpt = {"ensemble": [member_record(m) for m in members], "sources": sources}
     ckpt.update({key: getattr(first, key) for key in CUT})
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(ckpt, str(path))
@@ -92,12 +96,9 @@ def save_ensemble(members: list[CropModel], path: Path, sources: list[dict[str, 
 
 def load_ensemble(ckpt: dict[str, Any], path: Path, camera: Any, backend: str) -> CropModel:
     """The CropModel of a checkpoint written by save_ensemble (load_crop calls this when it finds `ensemble`)."""
-    n_box = len(FEATURE_SETS[ckpt["features"]])
     members = []
-    for entry in ckpt["ensemble"]:
-        net = build(n_box, int(entry["width"]), int(entry["aux"]))
-        net.load_state_dict(entry["state"])
-        norm = Normaliser.from_dict(entry["normaliser"])
+    for record in ckpt["ensemble"]:
+        net, norm = rebuild(record, ckpt["features"])
         members.append(CropModel(net, norm, ckpt["features"], camera, None, ckpt["edge"], ckpt["pad"], ckpt["size"]))
     model = combine(members)
     model.session = onnx_session(path, backend)

@@ -60,6 +60,7 @@ def evaluate(
     model = None
     if not isinstance(predictor, Predictor):  # a crop model (crop.py): it reads each box's pixels from the images
         from services.heading.crop import load_crop
+        from services.heading.ensemble import network_count
         from services.heading.refiner import load_refiner
 
         model = load_crop(predictor, camera, refiner=refiner == "model")
@@ -87,7 +88,7 @@ def evaluate(
         crops = model.crops(rows, data, xyxy)
         # `members` counts box-model members (their spread is `mean_std_deg`); an averaged crop model's networks
         # are `crop_members` (ensemble.py)
-        info = {"features": model.features, "members": 1, "model": "crop", "crop_members": crop_members(model)}
+        info = {"features": model.features, "members": 1, "model": "crop", "crop_members": network_count(model)}
 
         def predict(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             model.cameras = None if cams is None else [cams[i] for i in np.flatnonzero(keep)]
@@ -123,11 +124,6 @@ def evaluate(
     if predictions is not None:
         report["predictions"] = str(write_predictions(predictions, rows, xyxy, groups, scored))
     return report
-
-
-def crop_members(model: Any) -> int:
-    members = getattr(model.net, "members", None)
-    return 1 if members is None else len(members)
 
 
 TAIL_DEG = (0.25, 0.5, 1.0)
