@@ -1,0 +1,155 @@
+"""`uavugv eval heading-sets`: one heading model on many sets at once, each against #5's targets, and pooled.
+
+The targets hold per hidden set, so a model is judged by how many sets meet all three, and chosen by counts that
+move less between training seeds than one set's max: the rows past 0.5 deg pooled over many sets, then the
+pooled RMSE. Every set is scored as `eval heading --split all` scores it (its JSON figures are the same), its
+rows are written to OUT/NAME.csv (what `eval heading --predictions` writes, so models can be averaged row by row
+later) and the pooled figures are computed from those rows. `--data` takes folders, recipe names and @tags of
+`services/sim/recipes.toml`; a set not made yet is named with the command that makes it. OUT/sets.png draws
+each set's MAE, RMSE and max beside the targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.heading.eval import default_weights, evaluate, tail
+from services.heading.model import Predictor
+from services.heading.train import add_common_args, metrics
+
+# Issue #5's targets on hidden generated sets with detector boxes (the paper: 0.1506 / 0.1957 / 0.76).
+TARGETS = {"mae_deg": 0.10, "rmse_deg": 0.13, "max_abs_deg": 0.5}
+FIGURES = ("n", "missed", "mae_deg", "rmse_deg", "max_abs_deg", "over_deg", "p99_abs_deg")
+
+
+def resolve(spec: str, root: Path) -> list[Path]:
+    """Comma-separated folders, recipe names and @tags -> folders (recipes' under `root`), in order, once each."""
+    from services.sim.recipes import load, select, state
+
+    recipes = load()
+    out: list[Path] = []
+    for item in (s.strip() for s in spec.split(",") if s.strip()):
+        if item.startswith("@") or (item in recipes and not Path(item).exists()):
+            for r in select(recipes, [item]):
+                if state(r, root) != "made":
+                    raise ValueError(f"{root / r.name} is not made yet: uavugv dataset make {r.name} --root {root}")
+                out.append(root / r.name)
+        elif (Path(item) / "frames.csv").exists():
+            out.append(Path(item))
+        else:
+            raise ValueError(f"{item}: no frames.csv there, and no recipe or @tag of that name")
+    return list(dict.fromkeys(out))
+
+
+def meets(entry: dict[str, Any]) -> dict[str, bool]:
+    return {k: bool(entry[k] <= v) for k, v in TARGETS.items()}
+
+
+def read_errors(path: Path) -> np.ndarray:
+    with path.open(newline="") as f:
+        return np.array([float(r["error_deg"]) for r in csv.DictReader(f)], float)
+
+
+def score_sets(
+    folders: list[Path],
+    weights: Path,
+    out: Path,
+    boxes: str = "detector",
+    detector_weights: str | None = None,
+    fov_deg: float = 60.0,
+    pitch_deg: float = 20.0,
+) -> dict[str, Any]:
+    predictor: Predictor | Path = weights if weights.suffix == ".pt" else Predictor.load(weights)
+    sets, errors = [], []
+    for i, folder in enumerate(folders, 1):
+        t0 = time.monotonic()
+        csv_path = out / f"{folder.name}.csv"
+        report = evaluate(str(folder), predictor, ["all"], boxes, detector_weights, fov_deg, pitch_deg,
+                          None, predictions=csv_path)  # fmt: skip
+        entry = {"data": str(folder), **{k: report["all"][k] for k in FIGURES}}
+        entry["meets"] = meets(entry)
+        entry["all_met"] = all(entry["meets"].values())
+        sets.append(entry)
+        errors.append(read_errors(csv_path))
+        print(f"[{i}/{len(folders)}] {folder.name}: MAE {entry['mae_deg']:.4f} RMSE {entry['rmse_deg']:.4f} "
+              f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed) "
+              f"{'all met' if entry['all_met'] else 'missed'} in {time.monotonic() - t0:.0f} s",
+              file=sys.stderr)  # fmt: skip
+    err = np.concatenate(errors) if errors else np.zeros(0)
+    pooled = {**metrics(err, np.zeros_like(err)), **tail(err), "missed": sum(s["missed"] for s in sets)}
+    return {
+        "weights": str(weights),
+        "boxes": boxes,
+        "targets": TARGETS,
+        "sets": sets,
+        "pooled": pooled,
+        "sets_meeting_all": sum(s["all_met"] for s in sets),
+        "sets_meeting": {k: sum(s["meets"][k] for s in sets) for k in TARGETS},
+        "predictions": str(out),
+    }
+
+
+def draw(report: dict[str, Any], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [Path(s["data"]).name for s in report["sets"]]
+    fig, axes = plt.subplots(1, 3, figsize=(max(9, 0.55 * len(names) * 3), 3.6), sharey=False)
+    for ax, key, label in zip(axes, TARGETS, ("MAE", "RMSE", "max |error|"), strict=True):
+        vals = [s[key] for s in report["sets"]]
+        colours = ["tab:green" if s["meets"][key] else "tab:red" for s in report["sets"]]
+        ax.bar(range(len(names)), vals, color=colours)
+        ax.axhline(TARGETS[key], color="k", ls="--", lw=1, label=f"target {TARGETS[key]}")
+        ax.set_xticks(range(len(names)), names, rotation=70, ha="right", fontsize=7)
+        ax.set_ylabel(f"{label}, deg")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{Path(report['weights']).name}, {report['boxes']} boxes: all three targets on "
+                 f"{report['sets_meeting_all']} of {len(names)} sets", fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="uavugv eval heading-sets", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    add_common_args(p, many=True)
+    p.set_defaults(data="@heading-heldout", boxes="detector")
+    p.add_argument("--root", default="data", help="where recipe sets live (default: data)")
+    p.add_argument("--weights", default=None, help="heading checkpoint (default: the shipped one the service runs)")
+    p.add_argument("--out", default="runs/heading_sets", help="folder for each set's rows (CSV) and sets.png")
+    p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
+    a = p.parse_args(argv)
+    logging.basicConfig(level="WARNING")
+    if a.boxes not in ("truth", "detector"):
+        print(f"--boxes {a.boxes}: truth or detector", file=sys.stderr)
+        return 2
+    try:
+        folders = resolve(a.data, Path(a.root))
+    except ValueError as exc:
+        print(f"uavugv eval heading-sets: {exc}", file=sys.stderr)
+        return 2
+    weights = Path(a.weights) if a.weights else default_weights()
+    out = Path(a.out)
+    report = score_sets(folders, weights, out, a.boxes, a.detector_weights, a.fov_deg, a.pitch_deg)
+    report["plot"] = str(draw(report, out / "sets.png"))
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""`uavugv eval heading-sets`: every set scored as `eval heading --split all` scores it, pooled from their rows,
+judged against #5's targets per set; sets named by folder or recipe, with a clear error for one not made."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.heading import sets
+from services.heading.baseline import Camera
+from services.heading.eval import evaluate
+from services.heading.model import Predictor
+from services.heading.synth import generate, write
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def two_sets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    tmp = tmp_path_factory.mktemp("sets")
+    cam = Camera.from_fov(640, 640)
+    a = write(tmp / "a", generate(200, 4, cam), cam, 60.0)
+    b = write(tmp / "b", generate(120, 5, cam), cam, 60.0)
+    cmd = ["train", "heading", "--data", str(a), "--out", str(tmp / "run"), "--preset", "tiny"]
+    subprocess.run([sys.executable, "-m", "services.cli", *cmd], cwd=ROOT, capture_output=True, timeout=120, check=True)
+    return Path(a), Path(b), tmp / "run" / "heading.json"
+
+
+def test_each_set_as_eval_heading_scores_it_and_pooled_from_the_rows(
+    two_sets: tuple[Path, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a, b, weights = two_sets
+    argv = ["--data", f"{a},{b},{a}", "--weights", str(weights), "--boxes", "truth", "--out", str(tmp_path), "--json"]
+    assert sets.main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [s["data"] for s in report["sets"]] == [str(a), str(b)]  # a set named twice is scored once
+    for entry in report["sets"]:
+        alone = evaluate(entry["data"], Predictor.load(weights), ["all"], "truth")["all"]
+        for key in ("n", "missed", "mae_deg", "rmse_deg", "max_abs_deg", "over_deg"):
+            assert entry[key] == pytest.approx(alone[key], abs=1e-6), key
+        assert entry["all_met"] == all(entry[k] <= v for k, v in sets.TARGETS.items())
+    pooled, parts = report["pooled"], report["sets"]
+    assert pooled["n"] == sum(s["n"] for s in parts)
+    assert pooled["max_abs_deg"] == pytest.approx(max(s["max_abs_deg"] for s in parts), abs=1e-5)
+    mae = sum(s["mae_deg"] * s["n"] for s in parts) / pooled["n"]
+    rmse = np.sqrt(sum(s["rmse_deg"] ** 2 * s["n"] for s in parts) / pooled["n"])
+    assert pooled["mae_deg"] == pytest.approx(mae, abs=1e-5) and pooled["rmse_deg"] == pytest.approx(rmse, abs=1e-5)
+    assert pooled["over_deg"]["0.5"] == sum(s["over_deg"]["0.5"] for s in parts)
+    assert report["sets_meeting_all"] == sum(s["all_met"] for s in parts)
+    assert (tmp_path / "a.csv").exists() and Path(report["plot"]).stat().st_size > 5000
+
+
+def test_unknown_or_unmade_sets_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert sets.main(["--data", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
+    assert "no frames.csv there" in capsys.readouterr().err
+    assert sets.main(["--data", "heading_ho37", "--root", str(tmp_path), "--out", str(tmp_path)]) == 2
+    assert f"uavugv dataset make heading_ho37 --root {tmp_path}" in capsys.readouterr().err
