@@ -322,6 +322,26 @@ def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
     np.testing.assert_allclose(xyxy[1:], b[1:])  # unmatched rows keep their truth box but are flagged
 
 
+def test_detector_boxes_with_and_without_the_second_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from services.detector.infer import Detector
+    from services.heading import detector_adapter
+
+    monkeypatch.setattr(detector_adapter, "CACHE", tmp_path / "cache")
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "d", generate(4, 21, cam), cam, 60.0, images=True)
+    with (data / "frames.csv").open() as f:
+        images = sorted({r["image"] for r in csv.DictReader(f)})
+    first = detector_adapter.detect_images(data, images, None, second_pass=False)
+    both = detector_adapter.detect_images(data, images, None)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 2  # one cache per setting, never mixed
+    import cv2
+
+    plain = Detector(refine=None)([cv2.imread(str(data / p), cv2.IMREAD_GRAYSCALE) for p in images])
+    for p, d in zip(images, plain, strict=True):  # off: exactly what the live service's detector gives
+        np.testing.assert_allclose(np.asarray(first[p]).reshape(-1, 5), d[:, :5], atol=1e-4)
+    assert set(both) == set(first)
+
+
 def test_eval_defaults_to_what_the_service_runs() -> None:
     from services.heading.core import crop_path
     from services.heading.eval import SHIPPED, default_weights

@@ -91,7 +91,9 @@ def test_train_refiner_cli_then_crop_training_and_eval_read_through_it(
     cam = Camera.from_fov(640, 640)
     data = str(write(tmp_path / "d", generate(30, 21, cam), cam, 60.0, images=True))
 
-    def fake_detector(rows, data_dir, source, weights):  # a detector that boxes every UGV 6 px to the right
+    def fake_detector(
+        rows, data_dir, source, weights, second_pass=True
+    ):  # a detector that boxes every UGV 6 px to the right
         if source == "truth":
             return rows.xyxy, np.ones(len(rows), bool)
         return rows.xyxy + np.array([6.0, 0.0, 6.0, 0.0]), np.ones(len(rows), bool)

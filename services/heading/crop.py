@@ -440,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
         # With both sources each row appears twice: the detector's box teaches the model the box errors it
         # will see in service, the true box keeps rows the detector missed.
         for source in sources:
-            xyxy_d, ok_d = boxes_for(part, d, source, args.detector_weights)
+            xyxy_d, ok_d = boxes_for(part, d, source, args.detector_weights, args.second_pass)
             if refiner is not None and source == "detector":  # the boxes the service will read, refined
                 xyxy_d = xyxy_d.copy()
                 xyxy_d[ok_d] = refiner.refine_rows(part.take(ok_d), d, xyxy_d[ok_d])

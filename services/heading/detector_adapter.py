@@ -22,13 +22,18 @@ MATCH_IOU = 0.5
 CACHE = Path("runs/heading_det_cache")
 
 
-def detect_images(data_dir: str | Path, images: list[str], weights: str | None) -> dict[str, list[list[float]]]:
-    """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels."""
+def detect_images(
+    data_dir: str | Path, images: list[str], weights: str | None, second_pass: bool = True
+) -> dict[str, list[list[float]]]:
+    """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels.
+    `second_pass`: the detector's second pass on full-resolution crops (refine.py), on here by default as in
+    `eval detector`; the live detector service runs without it unless its `refine` setting is on."""
     import cv2
 
     from services.detector.infer import Detector  # offline tool only: see the module docstring
+    from services.detector.refine import DEFAULT_REFINE
 
-    det = Detector(weights)
+    det = Detector(weights, refine=DEFAULT_REFINE if second_pass else None)
     # The weights' content, not only their path: new weights exported over the shipped file must not meet old boxes.
     digest = hashlib.sha1(Path(det.weights).read_bytes()).hexdigest()
     key = hashlib.sha1(
@@ -53,11 +58,13 @@ def detect_images(data_dir: str | Path, images: list[str], weights: str | None) 
     return out
 
 
-def matched_detections(rows: Rows, data_dir: str | Path, weights: str | None) -> tuple[np.ndarray, np.ndarray]:
+def matched_detections(
+    rows: Rows, data_dir: str | Path, weights: str | None, second_pass: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Each ground-truth row's best detection in its image by IoU (one detection per UGV, greedy by IoU);
     rows with no detection at IoU >= 0.5 are marked unmatched (counted as `missed`, never dropped silently)."""
     images = sorted(set(rows.image.tolist()))
-    dets = detect_images(data_dir, images, weights)
+    dets = detect_images(data_dir, images, weights, second_pass)
     xyxy = rows.xyxy.copy()
     matched = np.zeros(len(rows), bool)
     for image in images:

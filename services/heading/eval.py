@@ -51,12 +51,13 @@ def evaluate(
     worst: int = 0,
     refiner: Path | str | None = "model",
     predictions: Path | None = None,
+    second_pass: bool = True,
 ) -> dict[str, Any]:
     """`refiner` (crop models): "model", the box refiner the checkpoint names (if any); None, no refiner; a path,
-    that refiner instead. Only detector boxes are refined."""
+    that refiner instead. Only detector boxes are refined. `second_pass`: the detector's (detector_adapter.py)."""
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
-    xyxy, matched = boxes_for(rows, data, boxes, detector_weights)
+    xyxy, matched = boxes_for(rows, data, boxes, detector_weights, second_pass)
     model = None
     if not isinstance(predictor, Predictor):  # a crop model (crop.py): it reads each box's pixels from the images
         from services.heading.crop import load_crop
@@ -95,6 +96,7 @@ def evaluate(
             return model.predict(crops[keep], xyxy[keep], rows.take(keep)), np.zeros(int(keep.sum()))
 
     report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
+    report["second_pass"] = second_pass if boxes == "detector" else None
     refiner_used = model.refiner if model is not None and boxes == "detector" else None
     report["refiner"] = str(refiner_used.path) if refiner_used is not None else None
     groups = row_groups(rows, xyxy)
@@ -271,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         args.worst,
         None if args.refiner == "none" else Path(args.refiner) if args.refiner else "model",
         Path(args.predictions) if args.predictions else None,
+        args.second_pass,
     )
     report["weights"] = str(weights)
     print(json.dumps(report))

@@ -274,6 +274,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--detector-weights", default=None, help="the detector whose boxes it learns to fix (default: shipped)"
     )
+    p.add_argument(
+        "--second-pass",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the detector's second pass on full-resolution crops (on; the live service: off)",
+    )
     p.add_argument("--out", required=True)
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--lr", type=float, default=2e-3)
@@ -291,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     train, held = [], []  # (crops, input, truth, width, height) per dataset: train split, and val+test detector boxes
     for k, d in enumerate(dirs):
         part = load_rows(d)
-        det_xyxy, det_ok = boxes_for(part, d, "detector", args.detector_weights)
+        det_xyxy, det_ok = boxes_for(part, d, "detector", args.detector_weights, args.second_pass)
         rng = np.random.default_rng([args.seed, k])
         rows, inp, truth = training_rows(part, d, det_xyxy, det_ok, args.jitter, not args.no_merge, rng, args.shrink)
         crops = crops_for(rows, d, inp, SIZE, CACHE, "fill", PAD)

@@ -67,6 +67,7 @@ def score_sets(
     detector_weights: str | None = None,
     fov_deg: float = 60.0,
     pitch_deg: float = 20.0,
+    second_pass: bool = True,
 ) -> dict[str, Any]:
     predictor: Predictor | Path = weights if weights.suffix == ".pt" else Predictor.load(weights)
     sets, errors = [], []
@@ -74,7 +75,7 @@ def score_sets(
         t0 = time.monotonic()
         csv_path = out / f"{folder.name}.csv"
         report = evaluate(str(folder), predictor, ["all"], boxes, detector_weights, fov_deg, pitch_deg,
-                          None, predictions=csv_path)  # fmt: skip
+                          None, predictions=csv_path, second_pass=second_pass)  # fmt: skip
         entry = {"data": str(folder), **{k: report["all"][k] for k in FIGURES}}
         entry["meets"] = meets(entry)
         entry["all_met"] = all(entry["meets"].values())
@@ -89,6 +90,7 @@ def score_sets(
     return {
         "weights": str(weights),
         "boxes": boxes,
+        "second_pass": second_pass if boxes == "detector" else None,
         "targets": TARGETS,
         "sets": sets,
         "pooled": pooled,
@@ -145,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     weights = Path(a.weights) if a.weights else default_weights()
     out = Path(a.out)
-    report = score_sets(folders, weights, out, a.boxes, a.detector_weights, a.fov_deg, a.pitch_deg)
+    report = score_sets(folders, weights, out, a.boxes, a.detector_weights, a.fov_deg, a.pitch_deg, a.second_pass)
     report["plot"] = str(draw(report, out / "sets.png"))
     print(json.dumps(report))
     return 0

@@ -126,6 +126,12 @@ def add_common_args(p: argparse.ArgumentParser, many: bool = False) -> None:
     else:
         p.add_argument("--boxes", choices=["truth", "detector"], default=None, help="where boxes come from")
     p.add_argument("--detector-weights", default=None, help="detector model for --boxes detector")
+    p.add_argument(
+        "--second-pass",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="--boxes detector: the detector's second pass on full-resolution crops (on; the live service: off)",
+    )
     p.add_argument("--fov-deg", type=float, default=60.0, help="vertical camera FOV when the dataset does not say")
     p.add_argument("--pitch-deg", type=float, default=20.0, help="camera pitch when the dataset does not say")
 
@@ -150,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     model, train = resolve_config(args)
     rows = load_rows(args.data)
     camera = camera_for_dataset(args.data, int(rows.width[0]), int(rows.height[0]), args.fov_deg, args.pitch_deg)
-    xyxy, usable = boxes_for(rows, args.data, train.boxes, args.detector_weights)
+    xyxy, usable = boxes_for(rows, args.data, train.boxes, args.detector_weights, args.second_pass)
     keep = rows.clean & usable
     x = features_for(rows, model, camera, xyxy)
     tr = keep & (rows.split == "train")
@@ -177,14 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def boxes_for(rows: Rows, data_dir: str, source: str, weights: str | None) -> tuple[np.ndarray, np.ndarray]:
+def boxes_for(
+    rows: Rows, data_dir: str, source: str, weights: str | None, second_pass: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Boxes to compute features from, and which rows have one: truth boxes for all, or each ground-truth box's
-    matched detection (IoU >= 0.5)."""
+    matched detection (IoU >= 0.5), with or without the detector's second pass."""
     if source == "truth":
         return rows.xyxy, np.ones(len(rows), bool)
     from services.heading.detector_adapter import matched_detections
 
-    return matched_detections(rows, data_dir, weights)
+    return matched_detections(rows, data_dir, weights, second_pass)
 
 
 if __name__ == "__main__":
