@@ -107,13 +107,13 @@ def draw(report: dict[str, Any], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     names = [Path(s["data"]).name for s in report["sets"]]
-    fig, axes = plt.subplots(1, 3, figsize=(max(9, 0.55 * len(names) * 3), 3.6), sharey=False)
+    fig, axes = plt.subplots(3, 1, figsize=(max(7, 0.45 * len(names)), 8), sharex=True)
     for ax, key, label in zip(axes, TARGETS, ("MAE", "RMSE", "max |error|"), strict=True):
         vals = [s[key] for s in report["sets"]]
         colours = ["tab:green" if s["meets"][key] else "tab:red" for s in report["sets"]]
         ax.bar(range(len(names)), vals, color=colours)
         ax.axhline(TARGETS[key], color="k", ls="--", lw=1, label=f"target {TARGETS[key]}")
-        ax.set_xticks(range(len(names)), names, rotation=70, ha="right", fontsize=7)
+        ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
         ax.set_ylabel(f"{label}, deg")
         ax.legend(fontsize=7)
     fig.suptitle(f"{Path(report['weights']).name}, {report['boxes']} boxes: all three targets on "
