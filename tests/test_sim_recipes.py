@@ -21,8 +21,13 @@ def test_committed_recipes_parse_and_hold_the_cards_sets() -> None:
     assert len(select(all_sets, ["@heading-train"])) == 10
     # The first held-out set as the heading card gives it (seed 23, 800 frames, the paper's lab at 640).
     assert all_sets["heading_ho"].args == ["--frames", "800", "--seed", "23", "--imgsz", "640"]
-    seeds = [r.args[r.args.index("--seed") + 1] for r in all_sets.values()]
-    assert len(seeds) == len(set(seeds)), "two recipes share a seed: their sets would overlap"
+    assert len(select(all_sets, ["@collision-heldout"])) == 6 and len(select(all_sets, ["@landing-train"])) == 4
+    task_seeds = [(_opt(r.args, "--task", "detection"), _opt(r.args, "--seed", "0")) for r in all_sets.values()]
+    assert len(task_seeds) == len(set(task_seeds)), "two recipes of one task share a seed: their sets would overlap"
+
+
+def _opt(args: list[str], flag: str, default: str) -> str:
+    return args[args.index(flag) + 1] if flag in args else default
 
 
 def test_select_keeps_order_once_each_and_names_what_is_wrong(tmp_path: Path) -> None:
