@@ -60,3 +60,24 @@ def test_unknown_or_unmade_sets_are_named(tmp_path: Path, capsys: pytest.Capture
     assert "no frames.csv there" in capsys.readouterr().err
     assert sets.main(["--data", "heading_ho37", "--root", str(tmp_path), "--out", str(tmp_path)]) == 2
     assert f"uavugv dataset make heading_ho37 --root {tmp_path}" in capsys.readouterr().err
+
+
+def test_against_an_earlier_report_per_set_and_pooled(
+    two_sets: tuple[Path, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a, b, weights = two_sets
+    base = ["--weights", str(weights), "--boxes", "truth", "--json"]
+    assert sets.main(["--data", str(a), "--out", str(tmp_path / "one"), *base]) == 0
+    (tmp_path / "one.json").write_text(capsys.readouterr().out)
+    argv = ["--data", f"{a},{b}", "--out", str(tmp_path / "two"), "--against", str(tmp_path / "one.json"), *base]
+    assert sets.main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    cmp = report["against"]
+    assert list(cmp["sets"]) == [a.name]  # b is not in the old report
+    assert cmp["sets"][a.name]["now"] == cmp["sets"][a.name]["before"]  # the same model on the same set
+    assert cmp["sets"][a.name]["now"]["max_abs_deg"] == report["sets"][0]["max_abs_deg"]
+    assert "pooled" not in cmp  # the old report pooled other sets
+    assert cmp["sets_meeting_all"]["now"] == cmp["sets_meeting_all"]["before"] == int(report["sets"][0]["all_met"])
+    missing = ["--data", str(a), "--out", str(tmp_path / "three"), "--against", str(tmp_path / "missing.json"), *base]
+    assert sets.main(missing) == 2  # refused before any set is scored
+    assert "missing.json" in capsys.readouterr().err

@@ -6,7 +6,9 @@ pooled RMSE. Every set is scored as `eval heading --split all` scores it (its JS
 rows are written to OUT/NAME.csv (what `eval heading --predictions` writes, so models can be averaged row by row
 later) and the pooled figures are computed from those rows. `--data` takes folders, recipe names and @tags of
 `services/sim/recipes.toml`; a set not made yet is named with the command that makes it. OUT/sets.png draws
-each set's MAE, RMSE and max beside the targets.
+each set's MAE, RMSE and max beside the targets. `--against OLD.json` (an earlier report, e.g. another model's or
+the other `--second-pass` setting's) sets each figure beside the old one, per set by folder name and pooled, in
+the JSON and on the figure (black ticks), so a change is read off one run rather than two tables.
 """
 
 from __future__ import annotations
@@ -100,6 +102,29 @@ def score_sets(
     }
 
 
+COMPARED = ("mae_deg", "rmse_deg", "max_abs_deg")
+
+
+def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
+    """Each figure now and in `old`, for the sets both reports hold (matched by folder name) and pooled."""
+
+    def pick(entry: dict[str, Any]) -> dict[str, Any]:
+        return {**{k: entry[k] for k in COMPARED}, "over_0.5": entry["over_deg"]["0.5"]}
+
+    before = {Path(s["data"]).name: s for s in old.get("sets", [])}
+    per_set = {}
+    for s in report["sets"]:
+        name = Path(s["data"]).name
+        if name in before:
+            per_set[name] = {"now": pick(s), "before": pick(before[name])}
+    out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), "sets": per_set}
+    if len(per_set) == len(report["sets"]) == len(before):  # pooled figures compare only over the same sets
+        out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
+    out["sets_meeting_all"] = {"now": sum(s["all_met"] for s in report["sets"] if Path(s["data"]).name in per_set),
+                               "before": sum(before[n]["all_met"] for n in per_set)}  # fmt: skip
+    return out
+
+
 def draw(report: dict[str, Any], path: Path) -> Path:
     import matplotlib
 
@@ -112,6 +137,10 @@ def draw(report: dict[str, Any], path: Path) -> Path:
         vals = [s[key] for s in report["sets"]]
         colours = ["tab:green" if s["meets"][key] else "tab:red" for s in report["sets"]]
         ax.bar(range(len(names)), vals, color=colours)
+        old = report.get("against", {}).get("sets", {})
+        xs = [i for i, n in enumerate(names) if n in old]
+        if xs:
+            ax.scatter(xs, [old[names[i]]["before"][key] for i in xs], marker="_", s=300, c="k", label="before")
         ax.axhline(TARGETS[key], color="k", ls="--", lw=1, label=f"target {TARGETS[key]}")
         ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
         ax.set_ylabel(f"{label}, deg")
@@ -134,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--root", default="data", help="where recipe sets live (default: data)")
     p.add_argument("--weights", default=None, help="heading checkpoint (default: the shipped one the service runs)")
     p.add_argument("--out", default="runs/heading_sets", help="folder for each set's rows (CSV) and sets.png")
+    p.add_argument("--against", default=None, metavar="OLD.json", help="an earlier heading-sets report to compare with")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
     a = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
@@ -145,9 +175,19 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"uavugv eval heading-sets: {exc}", file=sys.stderr)
         return 2
+    try:
+        old = json.loads(Path(a.against).read_text()) if a.against else None
+    except (OSError, ValueError) as exc:
+        print(f"uavugv eval heading-sets: --against {a.against}: {exc}", file=sys.stderr)
+        return 2
     weights = Path(a.weights) if a.weights else default_weights()
     out = Path(a.out)
     report = score_sets(folders, weights, out, a.boxes, a.detector_weights, a.fov_deg, a.pitch_deg, a.second_pass)
+    if old is not None:
+        report["against"] = against(report, old)
+        for name, c in report["against"]["sets"].items():
+            print(f"{name}: " + ", ".join(f"{k} {c['before'][k]:.4g} -> {c['now'][k]:.4g}" for k in c["now"]),
+                  file=sys.stderr)  # fmt: skip
     report["plot"] = str(draw(report, out / "sets.png"))
     print(json.dumps(report))
     return 0
