@@ -118,7 +118,7 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
         if name in before:
             per_set[name] = {"now": pick(s), "before": pick(before[name])}
     out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), "sets": per_set}
-    if len(per_set) == len(report["sets"]) == len(before):  # pooled figures compare only over the same sets
+    if "pooled" in old and len(per_set) == len(report["sets"]) == len(before):  # pooled only over the same sets
         out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
     out["sets_meeting_all"] = {"now": sum(s["all_met"] for s in report["sets"] if Path(s["data"]).name in per_set),
                                "before": sum(before[n]["all_met"] for n in per_set)}  # fmt: skip
