@@ -125,6 +125,10 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _pass(second_pass: bool | None) -> str:
+    return "" if second_pass is None else f", second pass {'on' if second_pass else 'off'}"
+
+
 def draw(report: dict[str, Any], path: Path) -> Path:
     import matplotlib
 
@@ -140,12 +144,14 @@ def draw(report: dict[str, Any], path: Path) -> Path:
         old = report.get("against", {}).get("sets", {})
         xs = [i for i, n in enumerate(names) if n in old]
         if xs:
-            ax.scatter(xs, [old[names[i]]["before"][key] for i in xs], marker="_", s=300, c="k", label="before")
+            was = report["against"]
+            tick = f"before: {Path(str(was.get('weights'))).name}{_pass(was.get('second_pass'))}"
+            ax.scatter(xs, [old[names[i]]["before"][key] for i in xs], marker="_", s=300, c="k", label=tick)
         ax.axhline(TARGETS[key], color="k", ls="--", lw=1, label=f"target {TARGETS[key]}")
         ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
         ax.set_ylabel(f"{label}, deg")
         ax.legend(fontsize=7)
-    fig.suptitle(f"{Path(report['weights']).name}, {report['boxes']} boxes: all three targets on "
+    fig.suptitle(f"{Path(report['weights']).name}, {report['boxes']} boxes{_pass(report.get('second_pass'))}: all three targets on "
                  f"{report['sets_meeting_all']} of {len(names)} sets", fontsize=9)  # fmt: skip
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
