@@ -23,7 +23,8 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # unseen seeds +0.03 mAP@0.5:0.95, but ~60 % more detector time with four UGVs in view (bench detector: 13.4
     # -> 21.8 ms) and frame-to-command p50 22 -> 27 ms (bench latency), past both latency targets on a 2-core
     # CPU. Off in the live service by default; `eval detector` and `eval heading` measure with it on (the heading
-    # tools take `--no-second-pass` to read the boxes the live service gives).
+    # tools take `--no-second-pass` to read the boxes the live service gives: heading v8 meets #5's three targets
+    # on 7 of the 14 held-out sets without it, 9 with it, per the heading card).
     refine: bool = False
     refine_conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
     # A box spanning two overlapping UGVs is replaced by the two boxes it suppressed (split.py): costs a few
