@@ -1,9 +1,7 @@
 """`uavugv bench detector`: milliseconds per 640x640 source frame — letterbox, network, NMS, boxes back in
 source pixels — for eager PyTorch and ONNX Runtime (CPU, 2 threads) at input sizes 320/416/640, and ONNX Runtime
-with the second pass on crops (`onnxruntime+refine`, the service's `refine` setting; its cost grows with the boxes
-found, so `boxes` says how many the frame gave: `--data DIR` takes a real frame with UGVs in it), and with it on
-overlapping boxes only (`onnxruntime+refine-overlap`, `refine_overlap_only`: as cheap as none on a frame without
-an overlapping pair).
+with the second pass on crops (`onnxruntime+refine`, what the service runs; its cost grows with the boxes found,
+so `boxes` says how many the frame gave: `--data DIR` takes a real frame with UGVs in it).
 
 The shipped checkpoint is re-exported at each size, so every figure is the same network.
 """
@@ -21,8 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-REFINED = ["onnxruntime+refine", "onnxruntime+refine-overlap"]
 
 
 def _frame(data: str | None) -> np.ndarray:
@@ -80,7 +76,7 @@ def run_bench(
         "cpu": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
         "loadavg_start": round(os.getloadavg()[0], 2),
-        "results": {b: {} for b in backends + (REFINED if "onnxruntime" in backends else [])},
+        "results": {b: {} for b in backends + (["onnxruntime+refine"] if "onnxruntime" in backends else [])},
     }
     with tempfile.TemporaryDirectory() as tmp:
         for s in sizes:
@@ -93,8 +89,6 @@ def run_bench(
                 out["results"]["onnxruntime"][str(s)] = _time(det, frame, n, 10)
                 det.refine = RefineConfig()
                 out["results"]["onnxruntime+refine"][str(s)] = _time(det, frame, n, 10)
-                det.refine = RefineConfig(overlap_only=True)  # costs only where boxes overlap (refine.py)
-                out["results"]["onnxruntime+refine-overlap"][str(s)] = _time(det, frame, n, 10)
     out["loadavg_end"] = round(os.getloadavg()[0], 2)
     return out
 
