@@ -71,31 +71,3 @@ def test_every_frame_of_a_batch_is_refined_in_one_network_call() -> None:
     assert calls == [8]  # 2 frames x 2 scales x (plain + mirrored)
     np.testing.assert_allclose(outs[0], outs[1])
     np.testing.assert_allclose(outs[0][0, :4], (first[0, :4] + 4 * TRUE) / 5, atol=0.8)
-
-
-def test_overlap_only_refines_the_boxes_that_overlap_another() -> None:
-    calls: list[int] = []
-
-    def counting(batch: np.ndarray) -> list[np.ndarray]:
-        calls.append(len(batch))
-        return dark_box_forward(batch)
-
-    first = np.array([[106.0, 63.0, 146.0, 83.0, 0.8, 0.0]], np.float32)
-    alone = np.array([[10.0, 150.0, 30.0, 170.0, 0.9, 0.0]], np.float32)  # far from the block
-    cfg = RefineConfig(overlap_only=True)
-    np.testing.assert_array_equal(refine([FRAME], [np.concatenate([first, alone])], counting, cfg)[0][0], first[0])
-    assert calls == []  # neither box overlaps the other: no network call at all
-    partner = np.array([[120.0, 60.0, 160.0, 82.0, 0.7, 0.0]], np.float32)  # IoU 0.4 with the first box
-    out = refine([FRAME], [np.concatenate([first, partner, alone])], counting, cfg)[0]
-    assert calls == [4]  # the overlapping two, each plain and mirrored
-    assert not np.array_equal(out[0], first[0]) and np.array_equal(out[2], alone[0])
-
-
-def test_the_service_settings_choose_the_second_pass() -> None:
-    from services.detector.main import refine_config
-    from services.detector.settings import DetectorSettings
-
-    assert refine_config(DetectorSettings()) is None  # off by default, for latency (settings.py)
-    cfg = refine_config(DetectorSettings(refine=True, refine_overlap_only=True, refine_conf=0.4))
-    assert cfg == RefineConfig(conf=0.4, overlap_only=True)
-    assert refine_config(DetectorSettings(refine=True)) == RefineConfig()

@@ -22,7 +22,7 @@ def refine_config(s: DetectorSettings) -> RefineConfig | None:
     """The second pass as the settings ask for it: a RefineConfig, or None when `refine` is off."""
     from services.detector.refine import RefineConfig
 
-    return RefineConfig(conf=s.refine_conf, overlap_only=s.refine_overlap_only) if s.refine else None
+    return RefineConfig(conf=s.refine_conf) if s.refine else None
 
 
 def split_config(s: DetectorSettings) -> SplitConfig | None:

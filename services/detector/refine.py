@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from services.detector.metrics import box_iou, overlapping
+from services.detector.metrics import box_iou
 
 Forward = Callable[[np.ndarray], list[np.ndarray]]  # (B, 1, S, S) float batch -> per crop (n, 6) boxes, crop px
 
@@ -33,10 +33,6 @@ class RefineConfig:
     # too cost heading accuracy at close range (heading eval, detector boxes, seed 24: MAE 0.1393 unrefined,
     # 0.1484 refining every box, 0.1356 with this rule) for +0.006 mAP@0.5:0.95. False: any size.
     sharper_only: bool = True
-    # Only boxes that overlap another first-pass box at IoU >= overlap_iou: where heading's errors past 0.5 deg
-    # without the second pass came from (heading card, twenty-fourth session), at a cost paid only in such frames.
-    overlap_only: bool = False
-    overlap_iou: float = 0.1
 
 
 def crop_windows(boxes: np.ndarray, shape: tuple[int, int], scale: float, min_side: int) -> np.ndarray:
@@ -81,8 +77,6 @@ def refine(
         if cfg.sharper_only:
             gain = gains[f] if gains is not None else 1.0
             ok &= np.maximum(d[:, 2] - d[:, 0], d[:, 3] - d[:, 1]) <= cfg.size / (min(cfg.scales) * gain)
-        if cfg.overlap_only:
-            ok &= overlapping(d[:, :4], cfg.overlap_iou)
         sel = np.flatnonzero(ok)[: cfg.max_boxes]
         if not len(sel):
             continue
@@ -114,4 +108,3 @@ def refine(
 
 
 DEFAULT_REFINE = RefineConfig()  # frozen, so one shared instance is safe as a default
-OVERLAP_REFINE = RefineConfig(overlap_only=True)

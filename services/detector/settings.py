@@ -27,7 +27,6 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # on 7 of the 14 held-out sets without it, 9 with it, per the heading card).
     refine: bool = False
     refine_conf: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.25
-    refine_overlap_only: bool = False  # with refine: only boxes overlapping another (refine.py, overlap_only)
     # A box spanning two overlapping UGVs is replaced by the two boxes it suppressed (split.py): costs a few
     # array operations per kept box.
     split_merged: bool = True

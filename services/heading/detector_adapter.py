@@ -11,7 +11,6 @@ import hashlib
 import json
 import logging
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
@@ -20,24 +19,21 @@ from services.heading.tracker import iou_matrix
 
 log = logging.getLogger(__name__)
 MATCH_IOU = 0.5
-SecondPass = bool | Literal["overlap"]  # the detector's second pass: on, off, or on overlapping boxes only
 CACHE = Path("runs/heading_det_cache")
 
 
 def detect_images(
-    data_dir: str | Path, images: list[str], weights: str | None, second_pass: SecondPass = True
+    data_dir: str | Path, images: list[str], weights: str | None, second_pass: bool = True
 ) -> dict[str, list[list[float]]]:
     """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels.
     `second_pass`: the detector's second pass on full-resolution crops (refine.py), on here by default as in
-    `eval detector`; the live detector service runs without it unless its `refine` setting is on. "overlap": only
-    on boxes that overlap another (the service's `refine_overlap_only`)."""
+    `eval detector`; the live detector service runs without it unless its `refine` setting is on."""
     import cv2
 
     from services.detector.infer import Detector  # offline tool only: see the module docstring
-    from services.detector.refine import DEFAULT_REFINE, OVERLAP_REFINE
+    from services.detector.refine import DEFAULT_REFINE
 
-    refine = OVERLAP_REFINE if second_pass == "overlap" else DEFAULT_REFINE if second_pass else None
-    det = Detector(weights, refine=refine)
+    det = Detector(weights, refine=DEFAULT_REFINE if second_pass else None)
     # The weights' content, not only their path: new weights exported over the shipped file must not meet old boxes.
     digest = hashlib.sha1(Path(det.weights).read_bytes()).hexdigest()
     key = hashlib.sha1(
@@ -63,7 +59,7 @@ def detect_images(
 
 
 def matched_detections(
-    rows: Rows, data_dir: str | Path, weights: str | None, second_pass: SecondPass = True
+    rows: Rows, data_dir: str | Path, weights: str | None, second_pass: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each ground-truth row's best detection in its image by IoU (one detection per UGV, greedy by IoU);
     rows with no detection at IoU >= 0.5 are marked unmatched (counted as `missed`, never dropped silently)."""

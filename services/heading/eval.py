@@ -18,7 +18,7 @@ import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -30,9 +30,6 @@ from services.heading.groups import group_table, row_groups
 from services.heading.model import Predictor
 from services.heading.settings import HeadingSettings
 from services.heading.train import add_common_args, boxes_for, features_for, metrics
-
-if TYPE_CHECKING:
-    from services.heading.detector_adapter import SecondPass
 
 log = logging.getLogger("heading.eval")
 
@@ -54,7 +51,7 @@ def evaluate(
     worst: int = 0,
     refiner: Path | str | None = "model",
     predictions: Path | None = None,
-    second_pass: SecondPass = True,
+    second_pass: bool = True,
 ) -> dict[str, Any]:
     """`refiner` (crop models): "model", the box refiner the checkpoint names (if any); None, no refiner; a path,
     that refiner instead. Only detector boxes are refined. `second_pass`: the detector's (detector_adapter.py)."""

@@ -20,16 +20,13 @@ import logging
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from services.heading.eval import default_weights, evaluate, tail
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
-
-if TYPE_CHECKING:
-    from services.heading.detector_adapter import SecondPass
 
 # Issue #5's targets on hidden generated sets with detector boxes (the paper: 0.1506 / 0.1957 / 0.76).
 TARGETS = {"mae_deg": 0.10, "rmse_deg": 0.13, "max_abs_deg": 0.5}
@@ -72,7 +69,7 @@ def score_sets(
     detector_weights: str | None = None,
     fov_deg: float = 60.0,
     pitch_deg: float = 20.0,
-    second_pass: SecondPass = True,
+    second_pass: bool = True,
 ) -> dict[str, Any]:
     predictor: Predictor | Path = weights if weights.suffix == ".pt" else Predictor.load(weights)
     sets, errors = [], []
@@ -128,10 +125,8 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _pass(second_pass: SecondPass | None) -> str:
-    if second_pass is None:
-        return ""
-    return ", second pass " + ("on overlapping boxes" if second_pass == "overlap" else "on" if second_pass else "off")
+def _pass(second_pass: bool | None) -> str:
+    return "" if second_pass is None else f", second pass {'on' if second_pass else 'off'}"
 
 
 def draw(report: dict[str, Any], path: Path) -> Path:

@@ -15,7 +15,7 @@ import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -23,9 +23,6 @@ from services.heading.baseline import Camera, camera_for_dataset
 from services.heading.dataset import Rows, load_rows
 from services.heading.features import NEEDS_CAMERA, Normaliser, box_features
 from services.heading.model import PRESETS, ModelConfig, Predictor, TrainConfig, build_members, forward
-
-if TYPE_CHECKING:
-    from services.heading.detector_adapter import SecondPass
 
 log = logging.getLogger("heading.train")
 
@@ -135,13 +132,6 @@ def add_common_args(p: argparse.ArgumentParser, many: bool = False) -> None:
         default=True,
         help="--boxes detector: the detector's second pass on full-resolution crops (on; the live service: off)",
     )
-    p.add_argument(
-        "--second-pass-overlap-only",
-        dest="second_pass",
-        action="store_const",
-        const="overlap",
-        help="--boxes detector: the second pass only on boxes that overlap another (the detector's refine_overlap_only)",
-    )
     p.add_argument("--fov-deg", type=float, default=60.0, help="vertical camera FOV when the dataset does not say")
     p.add_argument("--pitch-deg", type=float, default=20.0, help="camera pitch when the dataset does not say")
 
@@ -194,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def boxes_for(
-    rows: Rows, data_dir: str, source: str, weights: str | None, second_pass: SecondPass = True
+    rows: Rows, data_dir: str, source: str, weights: str | None, second_pass: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """Boxes to compute features from, and which rows have one: truth boxes for all, or each ground-truth box's
     matched detection (IoU >= 0.5), with or without the detector's second pass."""
