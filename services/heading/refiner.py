@@ -267,19 +267,14 @@ def main(argv: list[str] | None = None) -> int:
     import time
 
     from services.heading.dataset import load_rows
-    from services.heading.train import boxes_for
+    from services.heading.train import add_second_pass_arg, boxes_for
 
     p = argparse.ArgumentParser(prog="uavugv train heading-refiner", description=__doc__)
     p.add_argument("--data", required=True, help="dataset folders with images, comma-separated")
     p.add_argument(
         "--detector-weights", default=None, help="the detector whose boxes it learns to fix (default: shipped)"
     )
-    p.add_argument(
-        "--second-pass",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="the detector's second pass on full-resolution crops (on; the live service: off)",
-    )
+    add_second_pass_arg(p)
     p.add_argument("--out", required=True)
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--lr", type=float, default=2e-3)

@@ -111,17 +111,15 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
     def pick(entry: dict[str, Any]) -> dict[str, Any]:
         return {**{k: entry[k] for k in COMPARED}, "over_0.5": entry["over_deg"]["0.5"]}
 
+    now = {Path(s["data"]).name: s for s in report["sets"]}
     before = {Path(s["data"]).name: s for s in old.get("sets", [])}
-    per_set = {}
-    for s in report["sets"]:
-        name = Path(s["data"]).name
-        if name in before:
-            per_set[name] = {"now": pick(s), "before": pick(before[name])}
+    both = [n for n in now if n in before]
+    per_set = {n: {"now": pick(now[n]), "before": pick(before[n])} for n in both}
     out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), "sets": per_set}
-    if "pooled" in old and len(per_set) == len(report["sets"]) == len(before):  # pooled only over the same sets
+    if "pooled" in old and len(both) == len(now) == len(before):  # pooled only over the same sets
         out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
-    out["sets_meeting_all"] = {"now": sum(s["all_met"] for s in report["sets"] if Path(s["data"]).name in per_set),
-                               "before": sum(before[n]["all_met"] for n in per_set)}  # fmt: skip
+    out["sets_meeting_all"] = {"now": sum(now[n]["all_met"] for n in both),
+                               "before": sum(before[n]["all_met"] for n in both)}  # fmt: skip
     return out
 
 

@@ -118,6 +118,16 @@ def resolve_config(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfig]:
     return model, train
 
 
+def add_second_pass_arg(p: argparse.ArgumentParser) -> None:
+    """`--second-pass/--no-second-pass`: whether detector boxes come with the detector's second pass."""
+    p.add_argument(
+        "--second-pass",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="--boxes detector: the detector's second pass on full-resolution crops (on; the live service: off)",
+    )
+
+
 def add_common_args(p: argparse.ArgumentParser, many: bool = False) -> None:
     what = "dataset folder(s) with frames.csv, comma-separated" if many else "dataset folder with frames.csv"
     p.add_argument("--data", default="data/heading_train", help=what)
@@ -126,12 +136,7 @@ def add_common_args(p: argparse.ArgumentParser, many: bool = False) -> None:
     else:
         p.add_argument("--boxes", choices=["truth", "detector"], default=None, help="where boxes come from")
     p.add_argument("--detector-weights", default=None, help="detector model for --boxes detector")
-    p.add_argument(
-        "--second-pass",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="--boxes detector: the detector's second pass on full-resolution crops (on; the live service: off)",
-    )
+    add_second_pass_arg(p)
     p.add_argument("--fov-deg", type=float, default=60.0, help="vertical camera FOV when the dataset does not say")
     p.add_argument("--pitch-deg", type=float, default=20.0, help="camera pitch when the dataset does not say")
 

@@ -110,7 +110,7 @@ def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True) -> li
     """Generate `todo` under `root`, `jobs` processes at a time; returns the names that failed."""
     root.mkdir(parents=True, exist_ok=True)
     queue = list(todo)
-    running: dict[str, tuple[subprocess.Popen[bytes], Path, float]] = {}
+    running: dict[str, tuple[Recipe, subprocess.Popen[bytes], Path, float]] = {}
     done_frames, failed = 0, []
     total = sum(r.frames for r in todo)
     bar = tqdm(total=total, desc="dataset make", unit="frame", disable=not progress, file=sys.stderr)
@@ -122,14 +122,14 @@ def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True) -> li
             cmd = [sys.executable, "-m", "services.cli", "dataset", "generate", "--out", str(folder), *r.args]
             cmd += ["--workers", "1", "--quiet", "--force"]
             with log.open("wb") as f:
-                running[r.name] = (subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), log, time.monotonic())
+                running[r.name] = (r, subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), log, time.monotonic())
             tqdm.write(f"start {r.name}: {r.frames} frames, log {log}", file=sys.stderr)
         time.sleep(POLL_S)
-        for name, (proc, log, t0) in list(running.items()):
+        for name, (r, proc, log, t0) in list(running.items()):
             if proc.poll() is None:
                 continue
             del running[name]
-            frames = next(r.frames for r in todo if r.name == name)
+            frames = r.frames
             done_frames += frames
             if proc.returncode == 0:
                 log.unlink(missing_ok=True)
