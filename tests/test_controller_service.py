@@ -6,9 +6,10 @@ import signal
 import subprocess
 import threading
 
+import pytest
 from conftest import uavugv, wait_until
 
-from schemas.messages import CollisionRisk, HeadingEstimate, HeadingTarget, LandingStatus, VelocityCommand
+from schemas.messages import CollisionRisk, Header, HeadingEstimate, HeadingTarget, LandingStatus, VelocityCommand
 from services.controller.settings import ControllerSettings
 from services.runtime import Node, NodeSettings
 from services.runtime.config import LiveConfig, get_config, set_config
@@ -125,3 +126,41 @@ def test_demo_status_leads_with_the_flight() -> None:
     services["uav1/controller"]["status"] = {"detail": "hover: " + "x" * 80, "metrics": {}}
     assert flight_status(services) == f"hover ({'x' * 57}...) 14.9fps"
     assert flight_status({"uav1/sim": services["uav1/sim"]}) == ""
+
+
+def _msgs(seq: int, valid: bool = True) -> dict[str, object]:
+    h = Header(stamp_ns=10**9 + seq, seq=seq, source="test", valid=valid)
+    return {
+        "heading": HeadingEstimate(header=h, frame_seq=seq),
+        "collision": CollisionRisk(header=h, frame_seq=seq, probability=0.1, steering=0.0),
+        "landing": LandingStatus(header=h, frame_seq=seq, pad_visible=False, confidence=0.0),
+    }
+
+
+def test_lockstep_frames_hand_over_whole_frames_and_drop_late_invalid_resends() -> None:
+    from services.controller.main import LockstepFrames
+
+    frames, req = LockstepFrames(), ["heading", "collision", "landing"]
+    m0, m1 = _msgs(0), _msgs(1)
+    assert frames.add(req, {"collision": m0["collision"], "landing": m0["landing"], "heading": None}) is None
+    # A service slower than its staleness limit re-sends frame 0 marked invalid: the first answer stands.
+    assert frames.add(req, {"collision": _msgs(0, valid=False)["collision"]}) is None
+    got = frames.add(req, {"heading": m0["heading"]})
+    assert got is not None and all(got[n].header.valid and got[n].frame_seq == 0 for n in req)
+    # ...and an invalid re-send of frame 0 after it was handled is not taken for frame 1's answer.
+    assert frames.add(req, _msgs(0, valid=False)) is None and frames.pending == {}
+    got = frames.add(req, m1)
+    assert got is not None and {got[n].frame_seq for n in req} == {1} and frames.done == 1
+    # A restarted source counts from 0 again: its valid frames are taken.
+    got = frames.add(req, _msgs(0))
+    assert got is not None and frames.done == 0
+
+
+def test_frames_clock_counts_sim_time_in_frames() -> None:
+    from services.controller.main import _clock
+
+    s = ControllerSettings(clock="frames", frame_period_s=0.05)
+    sim: dict[str, float] = {}
+    assert _clock(s, 123.0, {"heading": None}, sim) is None  # nothing seen yet
+    assert _clock(s, 123.0, _msgs(40), sim) == pytest.approx(2.0)  # frame 40 at 20 fps: 2 s of sim time
+    assert _clock(s, 999.0, {"heading": None}, sim) == pytest.approx(2.0)  # the wall clock does not move it

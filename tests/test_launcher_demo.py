@@ -68,3 +68,28 @@ def test_status_line_names_each_service() -> None:
     line = status_line(3.0, health, expected=("camera", "gateway", "detector"))
     assert line == "[    3s] 1/3 alive | camera:running 30.0fps | gateway:down | detector:starting"
     assert "waiting for the gateway" in status_line(0.0, None)
+
+
+def test_lockstep_demo_gives_the_controller_the_frame_clock() -> None:
+    from services.launcher.demo import clock_args, flight_status
+
+    args = clock_args("lockstep", 15.0)
+    assert args["sim"] == [
+        "--clock",
+        "lockstep",
+        "--fps",
+        "15",
+        "--lockstep-max-speed",
+        "1",
+        "--lockstep-timeout-s",
+        "5",
+    ]
+    ctl = args["controller"]
+    assert ctl[:2] == ["--clock", "frames"] and abs(float(ctl[3]) - 1 / 15) < 1e-9
+    assert args["heading"] == ["--stale-age-s", "5"] and args["landing"] == args["collision"] == ["--max-age-s", "5"]
+    assert clock_args("realtime", 30.0) == {"sim": ["--clock", "realtime", "--fps", "30"]}
+    services = {
+        "uav1/controller": {"status": {"detail": "align: target 1", "metrics": {}}},
+        "uav1/sim": {"status": {"metrics": {"fps": 3.61, "speed": 0.241}}},
+    }
+    assert flight_status(services) == "align 3.6fps sim x0.24"

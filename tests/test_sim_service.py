@@ -61,6 +61,18 @@ def test_lockstep_waits_for_the_command_of_the_last_frame() -> None:
     assert late is not None and late.seq == 2 and core.clock.timeouts == 1
 
 
+def test_lockstep_speed_cap_holds_a_prompt_answer_until_the_frame_period() -> None:
+    world = FakeWorld()
+    core = SimCore(world, LockstepClock(timeout_s=1.0, min_period_s=0.1), frame_dt=0.1, cmd_timeout_s=10.0)
+    assert core.update(0.0, None) is not None
+    assert core.update(0.02, cmd(frame_seq=0)) is None  # answered at once, but the lab never runs ahead of time
+    assert core.update(0.09, None) is None and world.steps == []
+    tick = core.update(0.1, None)
+    assert tick is not None and tick.seq == 1 and world.steps == [0.1]
+    assert core.update(0.5, None) is None  # slower than the cap: it waits for the answer as before
+    assert core.update(0.6, cmd(frame_seq=1)) is not None
+
+
 def test_stale_command_leads_to_hover_and_realtime_paces() -> None:
     world = FakeWorld()
     core = SimCore(world, RealtimeClock(period_s=0.1), frame_dt=0.1, cmd_timeout_s=0.5)

@@ -38,8 +38,11 @@ class ControllerSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True)
     duration_s: Annotated[float, Meta(gt=0.0, le=1e6)] | None = None  # run this long, then exit (tests, demo)
     # monotonic: the controller's own clock (flight). stamps: for a lockstep simulation whose time is not wall
     # time — the newest input stamp is `now`, a frame is handled once every required input of it (same frame_seq)
-    # is in, one command per frame, no heartbeat; the failsafe runs on that time.
-    clock: Literal["monotonic", "stamps"] = "monotonic"
+    # is in, one command per frame, no heartbeat; the failsafe runs on that time. frames: as stamps, but `now` is
+    # frame_seq x `frame_period_s`, for the sim service in lockstep, whose world advances one frame period per
+    # command while every service stamps its messages with the wall clock.
+    clock: Literal["monotonic", "stamps", "frames"] = "monotonic"
+    frame_period_s: Annotated[float, Meta(gt=0.0, le=10.0)] = 1.0 / 15.0  # clock=frames: the sim's 1 / fps
 
     # Output limits (applied to every command, whatever the state).
     max_vx_mps: Speed = 1.0

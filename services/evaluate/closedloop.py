@@ -427,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
 
         # SIGTERM unwinds through `finally`, so the router and controller processes are stopped with us.
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
-        link = ZenohController(settings, Path(args.out) / "logs")
+        link = ZenohController(settings, Path(args.out) / "logs", tc.fps)
     try:
         for i in range(args.trials):
             trials.append(run_trial(world, stack, settings, tc, args.seed + i, link))

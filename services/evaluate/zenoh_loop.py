@@ -3,7 +3,8 @@
 The evaluator keeps the world and the perception stack (models or truth, as inproc) and plays the other services:
 for frame k it puts landing, collision and heading on their Zenoh keys, stamped with the simulation time, then
 waits for the cmd_vel that carries frame_seq k before it steps the world. The controller runs with
-`clock=stamps`, so its filters and failsafe see simulation time, not the wall clock of a lockstep run. A fresh
+`clock=frames` (time is frame_seq / fps, as behind the sim service in lockstep: `uavugv demo`), so its filters
+and failsafe see simulation time, not the wall clock of a lockstep run. A fresh
 controller process starts for every trial (a clean state machine), which costs a few seconds per trial.
 """
 
@@ -48,7 +49,9 @@ def _restamp(msg: Struct, stamp_ns: int, seq: int) -> Any:
 
 
 class ZenohController:
-    def __init__(self, settings: ControllerSettings, logs: Path, vehicle: str = "uav1", timeout_s: float = 5.0):
+    def __init__(
+        self, settings: ControllerSettings, logs: Path, fps: float, vehicle: str = "uav1", timeout_s: float = 5.0
+    ):
         self.vehicle, self.timeout_s, self.logs = vehicle, timeout_s, logs
         logs.mkdir(parents=True, exist_ok=True)
         with socket.socket() as s:
@@ -69,7 +72,7 @@ class ZenohController:
                 raise RuntimeError("router did not start")
             time.sleep(0.05)
         conf = {k: v for k, v in msgspec.to_builtins(settings).items() if k not in FIXED}
-        conf.update(clock="stamps", publish_on_input=True)
+        conf.update(clock="frames", frame_period_s=1.0 / fps, publish_on_input=True)
         self._conf = tempfile.NamedTemporaryFile("w", suffix=".json", delete=False)  # noqa: SIM115
         json.dump(conf, self._conf)
         self._conf.close()

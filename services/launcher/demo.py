@@ -1,6 +1,11 @@
 """`uavugv demo`: the whole system that exists, live, with a one-line status and a summary at the end.
 
-The frame source is the simulated lab (`--source sim`, the default): the controller flies its UAV. With
+The frame source is the simulated lab (`--source sim`, the default): the controller flies its UAV. By default
+the lab runs in lockstep with the stack (`--clock lockstep`): the world advances one frame when the command for
+the last one is in, and never faster than real time, so the flight is the one the controller was tuned for on any
+machine — realtime on a fast one, slowed down (the status line says how much) on a slow laptop. `--clock
+realtime` runs the lab on the wall clock, as a real flight would: a stack slower than the frame rate then flies
+on late, sparse commands. With
 `--source camera` it is the camera service reading a short synthetic clip the demo writes itself (or the video or
 image folder given with `--video`). The status line leads with the flight: controller state, heading error, FPS.
 """
@@ -73,8 +78,11 @@ def flight_status(services: dict[str, Any]) -> str:
     err = status.get("metrics", {}).get("heading_error_deg")
     if err is not None:
         out.append(f"err={err:+.2f}°")
-    if src is not None and "fps" in src["status"].get("metrics", {}):
-        out.append(f"{src['status']['metrics']['fps']:.1f}fps")
+    metrics = src["status"].get("metrics", {}) if src is not None else {}
+    if "fps" in metrics:
+        out.append(f"{metrics['fps']:.1f}fps")
+    if "speed" in metrics:  # the sim: sim seconds per wall second (below 1: a lockstep lab slowed to the stack)
+        out.append(f"sim x{metrics['speed']:.2f}")
     return " ".join(out)
 
 
@@ -117,6 +125,27 @@ def summary(launcher: Launcher, health: dict[str, Any] | None, elapsed_s: float)
     return lines
 
 
+LOCKSTEP_WAIT_S = 5.0  # how long the lab waits for a command before it steps anyway (a slow laptop's frame: ~0.5 s)
+
+
+def clock_args(clock: str, fps: float) -> dict[str, list[str]]:
+    """Each service's arguments for the sim's clock. In lockstep the controller counts time in frames (frame_seq /
+    fps, the time the world moves by), as every service stamps its messages with the wall clock, and the wall-clock
+    staleness limits of the services that see frames become the time the lab waits for an answer: between two
+    frames of a slow stack they would otherwise call their input stale (and say so) while the lab is only waiting."""
+    sim = ["--clock", clock, "--fps", f"{fps:g}"]
+    if clock == "realtime":
+        return {"sim": sim}
+    wait = f"{LOCKSTEP_WAIT_S:g}"
+    return {
+        "sim": [*sim, "--lockstep-max-speed", "1", "--lockstep-timeout-s", wait],
+        "controller": ["--clock", "frames", "--frame-period-s", f"{1.0 / fps:.9g}"],
+        "heading": ["--stale-age-s", wait],
+        "collision": ["--max-age-s", wait],
+        "landing": ["--max-age-s", wait],
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="uavugv demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -132,6 +161,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="video file, image folder or device for the camera (default: a synthetic clip written to runs/demo/)",
     )
+    p.add_argument(
+        "--clock",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="sim source: lockstep (default; the lab waits for each command, at most real time) or realtime",
+    )
+    p.add_argument("--fps", type=float, default=15.0, help="sim source: frames per second of sim time")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (default: until Ctrl-C)")
     p.add_argument("--rate-hz", type=float, default=30.0, help="camera frame rate")
     p.add_argument("--gateway-port", type=int, default=8080)
@@ -147,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.source == "camera":
         video = args.video or str(synthetic_clip(CLIP))
         extra["camera"] = ["--source", video, "--loop", "--rate-hz", str(args.rate_hz)]
+    else:
+        extra.update(clock_args(args.clock, args.fps))
     opts = UpOptions(
         profile="all",
         source=args.source,

@@ -30,12 +30,17 @@ class SimWorld(Protocol):
 @dataclass
 class LockstepClock:
     timeout_s: float
+    min_period_s: float = 0.0  # never a frame sooner than this after the last (wall time): a speed cap
     awaited_seq: int = -1  # the frame whose command we wait for
     published_at: float | None = None
     timeouts: int = 0
 
     def ready(self, now: float, answered_seq: int) -> bool:
-        if self.published_at is None or answered_seq >= self.awaited_seq:
+        if self.published_at is None:
+            return True
+        if now - self.published_at < self.min_period_s:
+            return False
+        if answered_seq >= self.awaited_seq:
             return True
         if now - self.published_at >= self.timeout_s:
             self.timeouts += 1

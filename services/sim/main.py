@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 
 import msgspec
+import numpy as np
 
 from schemas.messages import Frame, Header, MocapPose
 from services.runtime import Node, load_settings
@@ -49,11 +51,9 @@ class _Loop:
         self.next_mocap = 0.0
         self.frames = 0
         self.scenes = 0
-        self.started = time.monotonic()
+        self.recent: deque[tuple[float, float]] = deque()  # (wall, sim time) of the last 5 s of frames
 
-    def _frame(self, camera: str, tick: Tick, stamp: int) -> None:
-        img = tick.c1 if camera == "c1" else tick.c2
-        assert img is not None
+    def _frame(self, camera: str, img: np.ndarray, tick: Tick, stamp: int) -> None:
         h, w = img.shape
         header = Header(stamp_ns=stamp, seq=tick.seq, source="sim")
         self.pub[camera].put(Frame(header=header, camera=camera, width=w, height=h, encoding="mono8",  # type: ignore[arg-type]
@@ -76,15 +76,21 @@ class _Loop:
         tick = self.core.update(now, latest)
         if tick is not None:
             stamp = time.time_ns()
-            self._frame("c1", tick, stamp)
-            if tick.c2 is not None:
-                self._frame("c2", tick, stamp)
+            self._frame("c1", tick.c1, tick, stamp)
+            if self.s.c2:  # drawn after C1 is out, so the detector's work overlaps the C2 render (lockstep: -77 ms)
+                self._frame("c2", self.core.world.render("c2", boxes=False)[0], tick, stamp)
             if self.s.clock == "lockstep":
                 self._mocap(tick.seq)  # one sample per world step
             self.frames += 1
             m = self.node.metrics
+            self.recent.append((now, tick.sim_time_s))
+            while len(self.recent) > 2 and now - self.recent[0][0] > 5.0:
+                self.recent.popleft()
+            (t0, sim0), (t1, sim1) = self.recent[0], self.recent[-1]
+            wall = max(t1 - t0, 1e-9)  # over the last few seconds, so a slow start does not linger in the figure
             m.update(frames=self.frames, sim_time_s=tick.sim_time_s, timeouts=self.core.clock.timeouts,
-                     fps=self.frames / max(now - self.started, 1e-9), collisions=len(tick.collisions))  # fmt: skip
+                     fps=(len(self.recent) - 1) / wall, speed=(sim1 - sim0) / wall,  # sim seconds per wall second
+                     collisions=len(tick.collisions))  # fmt: skip
             self.node.detail = f"collision: {','.join(tick.collisions)}" if tick.collisions else ""
             if self.s.max_frames and self.frames >= self.s.max_frames:
                 log.info("published %d frames (--max-frames)", self.frames)
@@ -99,8 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     from services.sim.world import World  # pybullet only when the service really starts
 
     with World(world_config(s)) as world, Node("sim", s) as node:
-        clock = LockstepClock(s.lockstep_timeout_s) if s.clock == "lockstep" else RealtimeClock(1.0 / s.fps)
-        core = SimCore(world, clock, 1.0 / s.fps, s.cmd_timeout_s, with_c2=s.c2)  # type: ignore[arg-type]
+        pace = 1.0 / (s.fps * s.lockstep_max_speed) if s.lockstep_max_speed else 0.0
+        clock = LockstepClock(s.lockstep_timeout_s, pace) if s.clock == "lockstep" else RealtimeClock(1.0 / s.fps)
+        core = SimCore(world, clock, 1.0 / s.fps, s.cmd_timeout_s, with_c2=False)  # type: ignore[arg-type]
         loop = _Loop(node, core, s)
         period = min(1.0 / s.fps, 1.0 / s.mocap_rate_hz) if s.clock == "realtime" else min(0.02, s.lockstep_timeout_s)
         log.info("sim up: %s clock, %.1f fps, renderer %s", s.clock, s.fps, world.renderer)

@@ -10,11 +10,14 @@ from services.runtime import NodeSettings
 
 
 class SimSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
-    # realtime: frames at `fps` of wall-clock time; lockstep: the world advances one frame only when the command
-    # for the last frame arrives (VelocityCommand.frame_seq), or after `lockstep_timeout_s`.
+    # realtime: frames at `fps` of wall-clock time; lockstep: the world advances one frame (1 / fps of sim time)
+    # only when the command for the last frame arrives (VelocityCommand.frame_seq), or after `lockstep_timeout_s`.
     clock: Literal["realtime", "lockstep"] = "realtime"
     fps: Annotated[float, Meta(gt=0.0, le=240.0)] = 15.0
     lockstep_timeout_s: Annotated[float, Meta(gt=0.0, le=600.0)] = 1.0
+    # lockstep: at most this many times real time (1: the lab never runs ahead of the wall clock, so a fast
+    # machine sees a realtime flight and a slow one a slowed-down one); 0: as fast as the commands come.
+    lockstep_max_speed: Annotated[float, Meta(ge=0.0, le=1000.0)] = 0.0
     mocap_rate_hz: Annotated[float, Meta(gt=0.0, le=1000.0)] = 100.0  # realtime clock only
     cmd_timeout_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 0.5  # no command for this long: velocity to zero
     width: Annotated[int, Meta(ge=16, le=4096)] = 640
