@@ -93,3 +93,39 @@ def test_lockstep_demo_gives_the_controller_the_frame_clock() -> None:
         "uav1/sim": {"status": {"metrics": {"fps": 3.61, "speed": 0.241}}},
     }
     assert flight_status(services) == "align 3.6fps sim x0.24"
+
+
+def test_realtime_demo_warns_when_the_stack_cannot_keep_up() -> None:
+    from services.launcher.demo import slow_stack_warning
+
+    health = {"services": {"uav1/sim": {"status": {"metrics": {"fps": 3.6}}}}}
+    warning = slow_stack_warning(health, 15.0)
+    assert warning is not None and "3.6 of 15 frames/s" in warning
+    health["services"]["uav1/sim"]["status"]["metrics"]["fps"] = 14.8
+    assert slow_stack_warning(health, 15.0) is None
+    assert slow_stack_warning(None, 15.0) is None and slow_stack_warning({"services": {}}, 15.0) is None
+
+
+def test_demo_closes_the_loop_on_the_simulated_lab_in_lockstep() -> None:
+    """The README's first command, whole: router, sim in lockstep, every service with its shipped model, the
+    controller on the frames clock. The loop is closed once the controller has answered frames; no service may
+    have crashed on the way (a lockstep controller once crash-looped on a freshness key, commands 0)."""
+    proc = uavugv(
+        "demo",
+        "--duration",
+        "45",
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--gateway-port",
+        str(free_port()),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    out = proc.communicate(timeout=120)[0].decode()
+    assert proc.returncode == 0, out
+    summary = out[out.index("demo ran") :]
+    for name in ("sim", "detector", "heading", "collision", "landing", "controller", "gateway"):
+        assert re.search(rf"^\s+{name}\s+restarts=0 end=stopped", summary, re.M), summary
+    m = re.search(r"controller\s+restarts=0 end=stopped cmd_vel_sent=(\d+)", summary)
+    assert m and int(m.group(1)) >= 1, summary
+    assert "sim x" in summary.splitlines()[-1], summary

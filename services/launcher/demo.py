@@ -204,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     rc, health = 0, None
     try:
         if launcher.start(stop):
-            health = _watch(launcher, stop, url, started, args.duration)
+            realtime_fps = args.fps if args.source == "sim" and args.clock == "realtime" else None
+            health = _watch(launcher, stop, url, started, args.duration, realtime_fps)
         elif not stop.is_set():
             rc = 1
     finally:
@@ -215,12 +216,32 @@ def main(argv: list[str] | None = None) -> int:
     return rc
 
 
+def slow_stack_warning(health: dict[str, Any] | None, fps: float) -> str | None:
+    """The realtime lab's warning when the stack answers under half the frame rate: the controller then flies on
+    late, sparse commands (3.6 of 15 frames/s on a 2-core machine: abort, land, stale hover, search in 70 s)."""
+    sim = next((v for k, v in ((health or {}).get("services") or {}).items() if k.endswith("/sim")), None)
+    got = (((sim or {}).get("status") or {}).get("metrics") or {}).get("fps")
+    if got is None or got >= fps / 2:
+        return None
+    return (
+        f"warning: the stack runs {got:.1f} of {fps:g} frames/s on this machine, so the flight is not the one the "
+        "controller was tuned for; `uavugv demo` (lockstep, the default) slows the lab down to the stack instead"
+    )
+
+
 def _watch(
-    launcher: Launcher, stop: threading.Event, url: str, started: float, duration_s: float
+    launcher: Launcher,
+    stop: threading.Event,
+    url: str,
+    started: float,
+    duration_s: float,
+    realtime_fps: float | None = None,
 ) -> dict[str, Any] | None:
-    """Supervise until stopped or `duration_s` (0: no limit), printing the status line; the last /health."""
+    """Supervise until stopped or `duration_s` (0: no limit), printing the status line; the last /health.
+    `realtime_fps`: the realtime lab's frame rate, to warn once when the stack cannot keep up with it."""
     tty = sys.stdout.isatty()
     health: dict[str, Any] | None = None
+    warned = realtime_fps is None
     next_line = time.monotonic()
     while not stop.wait(0.1):
         launcher.poll()
@@ -231,6 +252,11 @@ def _watch(
             health = fetch_health(url) or health
             expected = tuple(c.name for c in launcher.sup.children if c.name != "router")
             line = status_line(now - started, health, expected)
+            if not warned and realtime_fps is not None and now - started > 20.0:  # past the start-up
+                warning = slow_stack_warning(health, realtime_fps)
+                if warning:
+                    print(("\n" if tty else "") + warning, flush=True)
+                    warned = True
             # On a terminal the line rewrites itself; in a log, one line every few seconds.
             print(f"\r{line:<110}" if tty else line, end="" if tty else "\n", flush=True)
             next_line = now + (1.0 if tty else 5.0)
