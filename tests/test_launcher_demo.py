@@ -71,7 +71,8 @@ def test_status_line_names_each_service() -> None:
 
 
 def test_lockstep_demo_gives_the_controller_the_frame_clock() -> None:
-    from services.launcher.demo import clock_args, flight_status
+    from services.launcher.demo import flight_status
+    from services.launcher.main import clock_args
 
     args = clock_args("lockstep", 15.0)
     assert args["sim"] == [
@@ -129,3 +130,18 @@ def test_demo_closes_the_loop_on_the_simulated_lab_in_lockstep() -> None:
     m = re.search(r"controller\s+restarts=0 end=stopped cmd_vel_sent=(\d+)", summary)
     assert m and int(m.group(1)) >= 1, summary
     assert "sim x" in summary.splitlines()[-1], summary
+
+
+def test_up_takes_the_clock_and_lets_service_args_override_it() -> None:
+    import argparse
+
+    from services.launcher.main import add_up_args, options_from
+
+    p = argparse.ArgumentParser()
+    add_up_args(p)
+    realtime = options_from(p.parse_args([]))
+    assert realtime.clock_args == {"sim": ["--clock", "realtime", "--fps", "15"]}  # up: a flight's clock
+    opts = options_from(p.parse_args(["--clock", "lockstep", "--service-args", "controller=--stale-age-s 0.5"]))
+    assert opts.clock_args["controller"][:2] == ["--clock", "frames"]
+    assert opts.service_args["controller"] == ["--stale-age-s", "0.5"]  # goes after the clock's: it wins
+    assert options_from(p.parse_args(["--source", "camera", "--clock", "lockstep"])).clock_args == {}

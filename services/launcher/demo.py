@@ -26,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from services.launcher.main import DEFAULT_LISTEN, Launcher, UpOptions, install_stop_signals
+from services.launcher.main import DEFAULT_LISTEN, Launcher, UpOptions, add_clock_args, clock_args, install_stop_signals
 from services.launcher.profiles import PROFILES_FILE, ROOT, SOURCES
 
 log = logging.getLogger("demo")
@@ -125,27 +125,6 @@ def summary(launcher: Launcher, health: dict[str, Any] | None, elapsed_s: float)
     return lines
 
 
-LOCKSTEP_WAIT_S = 5.0  # how long the lab waits for a command before it steps anyway (a slow laptop's frame: ~0.5 s)
-
-
-def clock_args(clock: str, fps: float) -> dict[str, list[str]]:
-    """Each service's arguments for the sim's clock. In lockstep the controller counts time in frames (frame_seq /
-    fps, the time the world moves by), as every service stamps its messages with the wall clock, and the wall-clock
-    staleness limits of the services that see frames become the time the lab waits for an answer: between two
-    frames of a slow stack they would otherwise call their input stale (and say so) while the lab is only waiting."""
-    sim = ["--clock", clock, "--fps", f"{fps:g}"]
-    if clock == "realtime":
-        return {"sim": sim}
-    wait = f"{LOCKSTEP_WAIT_S:g}"
-    return {
-        "sim": [*sim, "--lockstep-max-speed", "1", "--lockstep-timeout-s", wait],
-        "controller": ["--clock", "frames", "--frame-period-s", f"{1.0 / fps:.9g}"],
-        "heading": ["--stale-age-s", wait],
-        "collision": ["--max-age-s", wait],
-        "landing": ["--max-age-s", wait],
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="uavugv demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -161,13 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="video file, image folder or device for the camera (default: a synthetic clip written to runs/demo/)",
     )
-    p.add_argument(
-        "--clock",
-        choices=("lockstep", "realtime"),
-        default="lockstep",
-        help="sim source: lockstep (default; the lab waits for each command, at most real time) or realtime",
-    )
-    p.add_argument("--fps", type=float, default=15.0, help="sim source: frames per second of sim time")
+    add_clock_args(p, default="lockstep")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (default: until Ctrl-C)")
     p.add_argument("--rate-hz", type=float, default=30.0, help="camera frame rate")
     p.add_argument("--gateway-port", type=int, default=8080)
@@ -183,8 +156,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.source == "camera":
         video = args.video or str(synthetic_clip(CLIP))
         extra["camera"] = ["--source", video, "--loop", "--rate-hz", str(args.rate_hz)]
-    else:
-        extra.update(clock_args(args.clock, args.fps))
     opts = UpOptions(
         profile="all",
         source=args.source,
@@ -192,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         listen=[args.listen],
         gateway_port=args.gateway_port,
         service_args=extra,
+        clock_args=clock_args(args.clock, args.fps) if args.source == "sim" else {},
         service_log_level="warning",
         profiles_file=args.profiles,
     )

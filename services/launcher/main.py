@@ -45,8 +45,41 @@ class UpOptions:
     connect: list[str] = field(default_factory=list)
     gateway_port: int = 8080
     service_args: dict[str, list[str]] = field(default_factory=dict)
+    clock_args: dict[str, list[str]] = field(default_factory=dict)  # clock_args(): before service_args, which win
     profiles_file: Path = PROFILES_FILE
     service_log_level: str | None = None  # passed to every service as --log-level (the demo keeps them quiet)
+
+
+LOCKSTEP_WAIT_S = 5.0  # how long the lab waits for a command before it steps anyway (a slow laptop's frame: ~0.5 s)
+
+
+def clock_args(clock: str, fps: float) -> dict[str, list[str]]:
+    """Each service's arguments for the sim's clock. In lockstep the controller counts time in frames (frame_seq /
+    fps, the time the world moves by), as every service stamps its messages with the wall clock, and the wall-clock
+    staleness limits of the services that see frames become the time the lab waits for an answer: between two
+    frames of a slow stack they would otherwise call their input stale (and say so) while the lab is only waiting."""
+    sim = ["--clock", clock, "--fps", f"{fps:g}"]
+    if clock == "realtime":
+        return {"sim": sim}
+    wait = f"{LOCKSTEP_WAIT_S:g}"
+    return {
+        "sim": [*sim, "--lockstep-max-speed", "1", "--lockstep-timeout-s", wait],
+        "controller": ["--clock", "frames", "--frame-period-s", f"{1.0 / fps:.9g}"],
+        "heading": ["--stale-age-s", wait],
+        "collision": ["--max-age-s", wait],
+        "landing": ["--max-age-s", wait],
+    }
+
+
+def add_clock_args(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--clock",
+        choices=("lockstep", "realtime"),
+        default=default,
+        help=f"the sim source's clock (default {default}): lockstep, the lab waits for each command and runs at most "
+        "real time, so a slow machine flies in slow motion; realtime, the lab runs on the wall clock as a flight would",
+    )
+    p.add_argument("--fps", type=float, default=15.0, help="the sim source's frames per second of sim time")
 
 
 def add_up_args(p: argparse.ArgumentParser) -> None:
@@ -76,6 +109,7 @@ def add_up_args(p: argparse.ArgumentParser) -> None:
         help="extra arguments for one service, e.g. camera='--source clip.avi --loop', repeatable",
     )
     p.add_argument("--profiles", type=Path, default=PROFILES_FILE, help="profiles file")
+    add_clock_args(p, default="realtime")
 
 
 def options_from(args: argparse.Namespace) -> UpOptions:
@@ -93,6 +127,7 @@ def options_from(args: argparse.Namespace) -> UpOptions:
         connect=args.connect,
         gateway_port=args.gateway_port,
         service_args=extra,
+        clock_args=clock_args(args.clock, args.fps) if args.source == "sim" else {},
         profiles_file=args.profiles,
     )
 
@@ -145,7 +180,7 @@ class Launcher:
                 self.gateway_url = f"http://127.0.0.1:{o.gateway_port}"
             if o.service_log_level:
                 argv += ["--log-level", o.service_log_level]
-            argv += o.service_args.get(entry.name, [])
+            argv += o.clock_args.get(entry.name, []) + o.service_args.get(entry.name, [])  # the last one wins
             self.sup.add(entry.name, argv)
         unknown = set(o.service_args) - {c.name for c in self.sup.children}
         if unknown:
