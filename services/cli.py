@@ -80,7 +80,13 @@ def main(argv: list[str] | None = None) -> int:
             target = COMMANDS[name][0]
             mod_name, func = target.split(":")
             fn = getattr(importlib.import_module(mod_name), func)
-            return int(fn(argv[n:]) or 0)
+            try:
+                return int(fn(argv[n:]) or 0)
+            except FileNotFoundError as exc:  # a missing dataset or weights file: the message says what to do
+                if os.environ.get("UAVUGV_TRACEBACK"):
+                    raise
+                print(f"uavugv {name}: {exc}", file=sys.stderr)
+                return 2
     print(f"uavugv: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr)
     return 2
 

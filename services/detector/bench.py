@@ -103,7 +103,13 @@ def main(argv: list[str]) -> int:
     p.add_argument("--backends", default="pytorch,onnxruntime")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    res = run_bench(a.weights, [int(s) for s in a.sizes.split(",")], a.threads, a.n, a.data, a.backends.split(","))
+    try:
+        sizes = [int(s) for s in a.sizes.split(",") if s]
+    except ValueError:
+        p.error(f"--sizes {a.sizes}: comma-separated input sizes, e.g. 320,416,640")
+    if not sizes or any(s < 32 or s % 32 for s in sizes):  # the network's stride: other sizes do not fit its grid
+        p.error(f"--sizes {a.sizes}: every input size must be a multiple of 32 (32 or more)")
+    res = run_bench(a.weights, sizes, a.threads, a.n, a.data, a.backends.split(","))
     if a.json:
         print(json.dumps(res))
     else:

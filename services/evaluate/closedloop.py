@@ -320,7 +320,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="uavugv eval closed-loop", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--trials", type=int, default=20)
+    p.add_argument("--trials", type=int, default=20, help="how many trials (at least 1)")
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument(
         "--world-seed",
@@ -385,6 +385,9 @@ def controller_settings(pairs: list[str]) -> ControllerSettings:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.trials < 1:
+        print(f"uavugv eval closed-loop: --trials {args.trials}: at least 1", file=sys.stderr)
+        return 2
     try:
         settings = controller_settings(args.set)
     except ValueError as exc:
