@@ -29,3 +29,9 @@ def test_bad_counts_and_sizes_are_refused(capsys: pytest.CaptureFixture[str]) ->
     with pytest.raises(SystemExit) as exc:
         main(["bench", "detector", "--sizes", "320,17"])
     assert exc.value.code == 2 and "multiple of 32" in capsys.readouterr().err
+
+
+def test_zero_epochs_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "heading", "--data", str(tmp_path), "--out", str(tmp_path / "run"), "--epochs", "0"])
+    assert exc.value.code == 2 and "--epochs: 0: 1 or more" in capsys.readouterr().err

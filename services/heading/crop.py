@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from services.common.cli import positive_int
 from services.heading.baseline import Camera
 from services.heading.dataset import Rows, image_groups
 from services.heading.features import FEATURE_SETS, Normaliser, box_features
@@ -385,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
     add_common_args(p, many=True)
     p.add_argument("--out", required=True)
     p.add_argument("--features", choices=["paper", "box", "geo"], default="box")
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epochs", type=positive_int, default=30)
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--width", type=int, default=32)
     p.add_argument("--seed", type=int, default=0)

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from services.common.cli import positive_int
 from services.heading.crop import CACHE, crop_box, crops_for, jitter, merged, mirror, onnx_session, run_net
 from services.heading.dataset import Rows, concat
 
@@ -276,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_second_pass_arg(p)
     p.add_argument("--out", required=True)
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epochs", type=positive_int, default=30)
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--width", type=int, default=32)
     p.add_argument("--seed", type=int, default=0)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from services.common.cli import positive_int
 from services.heading.baseline import camera_for_dataset
 from services.heading.dataset import load_rows
 from services.heading.train import add_common_args, boxes_for, features_for, fit, metrics, resolve_config
@@ -100,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument(
             f"--{flag}", default=None, type=float if flag == "lr" else int if flag in ("batch", "seed") else str
         )
-    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--epochs", type=positive_int, default=None)
     p.add_argument("--standardise", action=argparse.BooleanOptionalAction, default=None)
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from services.common.cli import positive_int
 from services.heading.baseline import Camera, camera_for_dataset
 from services.heading.dataset import Rows, load_rows
 from services.heading.features import NEEDS_CAMERA, Normaliser, box_features
@@ -150,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hidden", default=None, help="hidden widths, e.g. 128,128,64")
     p.add_argument("--standardise", action=argparse.BooleanOptionalAction, default=None)
     p.add_argument("--residual", action=argparse.BooleanOptionalAction, default=None)
-    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--epochs", type=positive_int, default=None)
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--batch", type=int, default=None)
     p.add_argument("--schedule", choices=["constant", "cosine"], default=None)

@@ -71,6 +71,13 @@ def clock_args(clock: str, fps: float) -> dict[str, list[str]]:
     }
 
 
+def _fps(text: str) -> float:
+    fps = float(text)
+    if not 0.0 < fps <= 240.0:  # the sim's own bound
+        raise argparse.ArgumentTypeError(f"{text}: frames per second in (0, 240]")
+    return fps
+
+
 def add_clock_args(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument(
         "--clock",
@@ -79,7 +86,7 @@ def add_clock_args(p: argparse.ArgumentParser, default: str) -> None:
         help=f"the sim source's clock (default {default}): lockstep, the lab waits for each command and runs at most "
         "real time, so a slow machine flies in slow motion; realtime, the lab runs on the wall clock as a flight would",
     )
-    p.add_argument("--fps", type=float, default=15.0, help="the sim source's frames per second of sim time")
+    p.add_argument("--fps", type=_fps, default=15.0, help="the sim source's frames per second of sim time")
 
 
 def add_up_args(p: argparse.ArgumentParser) -> None:
