@@ -152,3 +152,15 @@ def test_same_seed_same_frames(world: World) -> None:
     assert frames[0][1] == frames[1][1] and frames[0][2] == frames[1][2]
     world.reset(seed=43)
     assert not np.array_equal(world.render("c1")[0], frames[0][0])
+
+
+def test_a_frame_without_boxes_is_the_same_frame(world: World) -> None:
+    """Frames that need no boxes skip the segmentation mask (a faster render): the pixels must not change."""
+    frames = []
+    for boxes in (True, False):
+        world.reset(seed=42)
+        world.step(0.3)
+        img, found = world.render("c1", boxes=boxes)
+        frames.append(img)
+        assert bool(found) == boxes
+    assert np.array_equal(frames[0], frames[1])
