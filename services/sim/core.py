@@ -30,15 +30,18 @@ class SimWorld(Protocol):
 @dataclass
 class LockstepClock:
     timeout_s: float
-    min_period_s: float = 0.0  # never a frame sooner than this after the last (wall time): a speed cap
+    # A speed cap: frames no faster than one per min_period_s of wall time on average (a frame noticed late lets
+    # the next one come that much sooner, as the realtime clock does, so a fast stack runs at real time).
+    min_period_s: float = 0.0
     awaited_seq: int = -1  # the frame whose command we wait for
     published_at: float | None = None
+    due_s: float | None = None
     timeouts: int = 0
 
     def ready(self, now: float, answered_seq: int) -> bool:
         if self.published_at is None:
             return True
-        if now - self.published_at < self.min_period_s:
+        if self.due_s is not None and now < self.due_s:
             return False
         if answered_seq >= self.awaited_seq:
             return True
@@ -49,6 +52,8 @@ class LockstepClock:
 
     def published(self, seq: int, now: float) -> None:
         self.awaited_seq, self.published_at = seq, now
+        if self.min_period_s:
+            self.due_s = now + self.min_period_s if self.due_s is None else max(self.due_s + self.min_period_s, now)
 
 
 @dataclass

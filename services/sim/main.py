@@ -109,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
         clock = LockstepClock(s.lockstep_timeout_s, pace) if s.clock == "lockstep" else RealtimeClock(1.0 / s.fps)
         core = SimCore(world, clock, 1.0 / s.fps, s.cmd_timeout_s, with_c2=False)  # type: ignore[arg-type]
         loop = _Loop(node, core, s)
-        period = min(1.0 / s.fps, 1.0 / s.mocap_rate_hz) if s.clock == "realtime" else min(0.02, s.lockstep_timeout_s)
+        # Lockstep wakes on each command; the period only bounds how late the speed cap or the timeout is noticed.
+        lockstep_period = min(0.02, s.lockstep_timeout_s, pace / 8 if pace else 0.02)
+        period = min(1.0 / s.fps, 1.0 / s.mocap_rate_hz) if s.clock == "realtime" else lockstep_period
         log.info("sim up: %s clock, %.1f fps, renderer %s", s.clock, s.fps, world.renderer)
         node.spin(loop.step, period_s=period, duration_s=s.duration_s or None)
     return 0
