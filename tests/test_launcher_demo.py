@@ -129,7 +129,8 @@ def test_demo_closes_the_loop_on_the_simulated_lab_in_lockstep() -> None:
         assert re.search(rf"^\s+{name}\s+restarts=0 end=stopped", summary, re.M), summary
     m = re.search(r"controller\s+restarts=0 end=stopped cmd_vel_sent=(\d+)", summary)
     assert m and int(m.group(1)) >= 1, summary
-    assert "sim x" in summary.splitlines()[-1], summary
+    assert re.search(r"^  flight at the end: .*sim x", summary, re.M), summary
+    assert re.search(r"^  flight: \S+ \d+s", summary, re.M), summary
 
 
 def test_up_takes_the_clock_and_lets_service_args_override_it() -> None:
@@ -145,3 +146,22 @@ def test_up_takes_the_clock_and_lets_service_args_override_it() -> None:
     assert opts.clock_args["controller"][:2] == ["--clock", "frames"]
     assert opts.service_args["controller"] == ["--stale-age-s", "0.5"]  # goes after the clock's: it wins
     assert options_from(p.parse_args(["--source", "camera", "--clock", "lockstep"])).clock_args == {}
+
+
+def test_timeline_keeps_each_state_change_with_its_times() -> None:
+    from services.launcher.demo import Timeline
+
+    def health(state: str, sim_s: float | None) -> dict[str, object]:
+        services: dict[str, object] = {"uav1/controller": {"status": {"detail": f"{state}: why", "metrics": {}}}}
+        if sim_s is not None:
+            services["uav1/sim"] = {"status": {"metrics": {"sim_time_s": sim_s}}}
+        return {"services": services}
+
+    t = Timeline()
+    t.observe(None, 1.0)  # no gateway yet
+    t.observe({"services": {"uav1/controller": {"status": {"detail": "", "metrics": {}}}}}, 3.0)  # nothing sent yet
+    t.observe(health("hover", None), 5.2)
+    for wall, sim in ((11.0, 0.4), (12.0, 0.6), (41.3, 6.1)):
+        t.observe(health("align" if wall < 40 else "approach", sim), wall)
+    t.observe(health("approach", 7.0), 45.0)
+    assert t.text() == "hover 5s -> align 11s (sim 0.4s) -> approach 41s (sim 6.1s)"

@@ -173,19 +173,49 @@ def main(argv: list[str] | None = None) -> int:
     url = launcher.gateway_url or f"http://127.0.0.1:{args.gateway_port}"
     print(f"gateway: {url}  (GET /health, /topics)   Ctrl-C to stop", flush=True)
     started = time.monotonic()
-    rc, health = 0, None
+    rc, health, timeline = 0, None, Timeline()
     try:
         if launcher.start(stop):
             realtime_fps = args.fps if args.source == "sim" and args.clock == "realtime" else None
-            health = _watch(launcher, stop, url, started, args.duration, realtime_fps)
+            health = _watch(launcher, stop, url, started, args.duration, realtime_fps, timeline)
         elif not stop.is_set():
             rc = 1
     finally:
         elapsed = time.monotonic() - started
         health = fetch_health(url) or health
+        timeline.observe(health, elapsed)
         launcher.stop()
-        print("\n".join(summary(launcher, health, elapsed)), flush=True)
+        lines = summary(launcher, health, elapsed)
+        if timeline.states:
+            lines.append(f"  flight: {timeline.text()}")
+        print("\n".join(lines), flush=True)
     return rc
+
+
+class Timeline:
+    """The controller's states as the demo saw them (it polls /health once a second): when each began, in wall
+    seconds since the start and, with the sim source, in sim seconds, which is what a lockstep flight runs on."""
+
+    def __init__(self) -> None:
+        self.states: list[tuple[str, float, float | None]] = []
+
+    def observe(self, health: dict[str, Any] | None, wall_s: float) -> None:
+        services = (health or {}).get("services") or {}
+        ctl = next((v for k, v in services.items() if k.endswith("/controller") and v.get("status")), None)
+        if ctl is None:
+            return
+        state = (ctl["status"].get("detail") or "").partition(": ")[0]
+        if not state:  # up, no command sent yet
+            return
+        sim = next((v for k, v in services.items() if k.endswith("/sim") and v.get("status")), None)
+        sim_s = (sim["status"].get("metrics") or {}).get("sim_time_s") if sim is not None else None
+        if not self.states or self.states[-1][0] != state:
+            self.states.append((state, wall_s, sim_s))
+
+    def text(self) -> str:
+        """e.g. `hover 5s -> align 11s (sim 0.4s) -> approach 41s (sim 6.1s) -> land 76s (sim 13.0s)`."""
+        parts = [f"{st} {w:.0f}s" + (f" (sim {t:.1f}s)" if t is not None else "") for st, w, t in self.states]
+        return " -> ".join(parts)
 
 
 def slow_stack_warning(health: dict[str, Any] | None, fps: float) -> str | None:
@@ -208,20 +238,26 @@ def _watch(
     started: float,
     duration_s: float,
     realtime_fps: float | None = None,
+    timeline: Timeline | None = None,
 ) -> dict[str, Any] | None:
     """Supervise until stopped or `duration_s` (0: no limit), printing the status line; the last /health.
-    `realtime_fps`: the realtime lab's frame rate, to warn once when the stack cannot keep up with it."""
+    `realtime_fps`: the realtime lab's frame rate, to warn once when the stack cannot keep up with it;
+    `timeline`: fed every poll (once a second), whatever the status line's pace."""
     tty = sys.stdout.isatty()
     health: dict[str, Any] | None = None
     warned = realtime_fps is None
-    next_line = time.monotonic()
+    next_poll = next_line = time.monotonic()
     while not stop.wait(0.1):
         launcher.poll()
         now = time.monotonic()
         if duration_s and now - started >= duration_s:
             break
-        if now >= next_line:
+        if now >= next_poll:
             health = fetch_health(url) or health
+            if timeline is not None:
+                timeline.observe(health, now - started)
+            next_poll = now + 1.0
+        if now >= next_line:
             expected = tuple(c.name for c in launcher.sup.children if c.name != "router")
             line = status_line(now - started, health, expected)
             if not warned and realtime_fps is not None and now - started > 20.0:  # past the start-up
