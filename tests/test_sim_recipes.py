@@ -75,3 +75,8 @@ def test_make_generates_keeps_remakes_and_refuses(tmp_path: Path, capsys: pytest
     assert state(tiny, root) == "differs"
     assert recipes.main(argv) == 2
     assert "hold other sets" in capsys.readouterr().err
+
+    # Drawn by another renderer than the cards' sets: made by its recipe, but the figures will not be the cards'.
+    (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "renderer": "tiny"}))
+    assert recipes.main(argv) == 0 and "tiny drawn without egl" in capsys.readouterr().err
+    assert recipes.main(["--list", *argv]) == 0 and " tiny " in capsys.readouterr().out

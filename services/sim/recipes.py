@@ -97,6 +97,18 @@ def state(recipe: Recipe, root: Path) -> str:
     return "made" if all(meta.get(k) == v for k, v in want.items()) else "differs"
 
 
+CARDS_RENDERER = "egl"  # what drew every set the model cards report (meta.json); tiny draws other pixels
+
+
+def renderer(recipe: Recipe, root: Path) -> str | None:
+    """The renderer that drew a made set (meta.json), None when there is no set or it does not say."""
+    meta_path = root / recipe.name / "meta.json"
+    if not meta_path.exists():
+        return None
+    value = json.loads(meta_path.read_text()).get("renderer")
+    return str(value) if value else None
+
+
 def _images(folder: Path) -> int:
     n = 0
     for split in ("train", "val", "test"):
@@ -176,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     states = {r.name: state(r, root) for r in chosen}
     if a.list:
         for r in chosen:
-            print(f"{r.name:<24} {states[r.name]:<8} {','.join(r.tags):<20} {' '.join(r.args)}")
+            drawn = renderer(r, root) or "-"
+            print(f"{r.name:<24} {states[r.name]:<8} {drawn:<5} {','.join(r.tags):<20} {' '.join(r.args)}")
         return 0
     clash = [n for n, s in states.items() if s == "differs"]
     if clash and not a.force:
@@ -191,5 +204,9 @@ def main(argv: list[str] | None = None) -> int:
           f"({sum(r.frames for r in todo)} frames, {a.jobs} at a time)", file=sys.stderr)  # fmt: skip
     failed = make(todo, root, a.jobs, progress=not a.quiet)
     made = [r.name for r in todo if r.name not in failed]
+    other = [r.name for r in chosen if renderer(r, root) not in (None, CARDS_RENDERER)]
+    if other:  # the sets are right by their recipe, but the cards' figures come from another renderer's pixels
+        print(f"note: {', '.join(other)} drawn without {CARDS_RENDERER} (no EGL here?); the model cards' sets were "
+              f"drawn with {CARDS_RENDERER}, so figures on these will differ from the cards'", file=sys.stderr)  # fmt: skip
     print(json.dumps({"made": made, "already": [r.name for r in chosen if states[r.name] == "made"], "failed": failed}))
     return 1 if failed else 0
