@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from detector_synth import one_torch_thread  # noqa: F401
+from scipy.optimize import linear_sum_assignment
 
 from services.common.checkpoint import save_checkpoint
 from services.detector.infer import Detector, export_onnx, nms, nms_postprocess
@@ -73,3 +74,38 @@ def test_nms() -> None:
     pred[0, :, 5:] = [[1, 0], [0, 1], [1, 0], [1, 0]]
     out = nms_postprocess(pred, conf=0.25, iou=0.45)[0]
     assert sorted(out[:, 5].tolist()) == [0, 1] and len(out) == 2
+
+
+def test_merge_nms_averages_the_kept_box_with_its_neighbours_weighted_by_score() -> None:
+    pred = np.zeros((1, 4, 6), np.float32)  # one class, xywh in input px
+    pred[0, :, :4] = [[20, 20, 10, 10], [22, 20, 10, 10], [20, 20, 30, 30], [60, 60, 10, 10]]
+    pred[0, :, 4] = [0.9, 0.3, 0.5, 0.8]
+    plain = nms_postprocess(pred, conf=0.25, iou=0.45)[0]
+    merged = nms_postprocess(pred, conf=0.25, iou=0.45, merge_iou=0.5)[0]
+    # Kept: boxes 0 and 3 (box 2 is suppressed by neither at IoU 0.11, so it stays too, and merges with none).
+    assert len(plain) == len(merged) == 3
+    np.testing.assert_array_equal(plain[:, 4], merged[:, 4])  # scores unchanged
+    # Box 0 (x 15-25) and box 1 (x 17-27, IoU 0.67 with it) at weights 0.9 and 0.3: x1 = (15*0.9 + 17*0.3)/1.2.
+    np.testing.assert_allclose(merged[0, :4], [15.5, 15, 25.5, 25], atol=1e-4)
+    np.testing.assert_allclose(merged[1:, :4], plain[1:, :4])  # nothing near them: as NMS kept them
+    pred[0, 1, 5:] = 0  # a neighbour of another class never joins the mean (two classes now)
+    two = np.concatenate([pred, np.zeros((1, 4, 1), np.float32)], axis=2)
+    two[0, :, 5], two[0, 1, 5:] = 1.0, [0, 1]
+    out = nms_postprocess(two, conf=0.25, iou=0.45, merge_iou=0.5)[0]
+    np.testing.assert_allclose(out[(out[:, 5] == 0) & (out[:, 4] > 0.85)][0, :4], [15, 15, 25, 25], atol=1e-4)
+
+
+def test_flip_tta_sees_a_mirrored_frame_as_the_mirror_of_the_frame(tiny_weights: tuple[Path, Path]) -> None:
+    """Both views in, pooled: the frame and its mirror give mirrored boxes (the views only swap places)."""
+    # No suppression and no cap: near-ties among a random net's candidates must not decide the comparison.
+    opts = {"backend": "onnx", "threads": 1, "refine": None, "split": None, "conf": 0.0, "iou": 1.0, "max_det": 999}
+    det = Detector(tiny_weights[1], tta=True, **opts)  # type: ignore[arg-type]
+    frame = (np.random.default_rng(4).random((64, 64)) * 255).astype(np.uint8)
+    a, b = det([frame])[0], det([np.ascontiguousarray(frame[:, ::-1])])[0]
+    assert len(a) == len(b) == 2 * 3 * (64 + 16 + 4)  # every candidate of both views
+    mirrored = b.copy()
+    mirrored[:, [0, 2]] = 64 - b[:, [2, 0]]
+    cost = np.abs(a[:, None, :5] - mirrored[None, :, :5]).sum(2)  # pair the candidates up, then compare
+    rows, cols = linear_sum_assignment(cost)
+    np.testing.assert_allclose(a[rows, :5], mirrored[cols, :5], atol=1e-2)
+    assert len(Detector(tiny_weights[1], **opts)([frame])[0]) == len(a) // 2  # type: ignore[arg-type]

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from services.common.cli import unit_interval
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
 from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches, overlapping
@@ -103,6 +104,8 @@ def run_eval(
     refine: RefineConfig | None = DEFAULT_REFINE,
     split_merged: SplitConfig | None = DEFAULT_SPLIT,
     iou: float = 0.6,
+    tta: bool = False,
+    merge_iou: float = 0.0,
 ) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
@@ -117,6 +120,8 @@ def run_eval(
         max_det=100,
         refine=refine,
         split=split_merged,
+        tta=tta,
+        merge_iou=merge_iou,
     )
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
@@ -179,6 +184,8 @@ def run_eval(
         "backend": det.backend,
         "threads": threads,
         "nms_iou": iou,
+        "tta": tta,
+        "merge_iou": merge_iou,
         "weights": str(det.weights),
         "data": str(data),
         "split": split,
@@ -208,6 +215,8 @@ def main(argv: list[str]) -> int:
         help="split a box that spans two overlapping UGVs into the two it suppressed (split.py; default: on)",
     )
     p.add_argument("--iou", type=float, default=0.6, help="NMS IoU threshold (default 0.6, YOLOv5 val's)")
+    p.add_argument("--tta", action="store_true", help="the first pass on the frame and its mirror (detector card)")
+    p.add_argument("--merge-iou", type=unit_interval, default=0.0, help="merge-NMS at this IoU (0: off)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     if a.backend == "torch":
@@ -216,7 +225,9 @@ def main(argv: list[str]) -> int:
         torch.set_num_threads(a.threads)
     cfg = RefineConfig(conf=a.refine_conf) if a.refine else None
     merged = DEFAULT_SPLIT if a.split_merged else None
-    res = run_eval(a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged, a.iou)
+    res = run_eval(
+        a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged, a.iou, a.tta, a.merge_iou
+    )
     if a.json:
         print(json.dumps(res))
     else:

@@ -18,6 +18,7 @@ import torch
 
 from services.common.checkpoint import load_checkpoint as common_load
 from services.detector.data import letterbox
+from services.detector.metrics import box_iou
 from services.detector.model import YOLO, ModelConfig
 from services.detector.refine import DEFAULT_REFINE, RefineConfig, refine
 from services.detector.split import DEFAULT_SPLIT, SplitConfig, split_merged
@@ -87,9 +88,12 @@ def nms_postprocess(
     max_det: int = 300,
     max_nms: int = 3000,
     split: SplitConfig | None = None,
+    merge_iou: float = 0.0,
 ) -> list[np.ndarray]:
     """pred (B, N, 5+nc) decoded network output -> per image (n, 6) x1, y1, x2, y2, score, class (input px).
-    `split`: boxes spanning two overlapping UGVs are replaced by the two (split.py); None: plain NMS."""
+    `split`: boxes spanning two overlapping UGVs are replaced by the two (split.py); None: plain NMS.
+    `merge_iou` > 0: each kept box becomes the score-weighted mean of the candidates of its class that overlap it
+    at more than this IoU (merge-NMS), its score unchanged; 0: the kept candidate as it is."""
     out = []
     nc = pred.shape[2] - 5
     for p in pred:
@@ -112,7 +116,29 @@ def nms_postprocess(
         )  # class offset: boxes of different classes never overlap
         if split is not None and nc == 1:
             idx = split_merged(xyxy, score, idx, iou, split)[:max_det]
-        out.append(np.c_[xyxy[idx], score[idx], cls[idx]].astype(np.float32))
+        kept = xyxy[idx]
+        if merge_iou > 0 and len(idx):
+            kept = merge_boxes(kept, cls[idx], xyxy, score, cls, merge_iou)
+        out.append(np.c_[kept, score[idx], cls[idx]].astype(np.float32))
+    return out
+
+
+def merge_boxes(
+    kept: np.ndarray, kept_cls: np.ndarray, cand: np.ndarray, score: np.ndarray, cls: np.ndarray, min_iou: float
+) -> np.ndarray:
+    """Each kept xyxy box as the score-weighted mean of the candidates of its class at IoU > min_iou with it.
+    Why: NMS keeps the single highest-scoring candidate and throws away its neighbours, which are further
+    measurements of the same box; their mean is a tighter box (detector card, twenty-sixth session)."""
+    w = (box_iou(kept, cand) > min_iou) * (kept_cls[:, None] == cls[None, :]) * score[None, :]
+    total = w.sum(1, keepdims=True)
+    return np.where(total > 0, (w @ cand) / np.maximum(total, 1e-12), kept)
+
+
+def mirror_pred(pred: np.ndarray, size: int) -> np.ndarray:
+    """Decoded predictions (B, N, 5+nc) on left-right mirrored inputs of width `size`, mapped back onto the
+    unmirrored input (centre x -> size - x)."""
+    out = pred.copy()
+    out[..., 0] = size - out[..., 0]
     return out
 
 
@@ -132,8 +158,13 @@ class Detector:
         spin_wait: bool = True,
         refine: RefineConfig | None = DEFAULT_REFINE,
         split: SplitConfig | None = DEFAULT_SPLIT,
+        tta: bool = False,
+        merge_iou: float = 0.0,
     ) -> None:
         self.conf, self.iou, self.max_det = conf, iou, max_det
+        # `tta`: the first pass also on the mirrored frame, both views' candidates pooled into one NMS (twice the
+        # network time); `merge_iou`: merge-NMS (nms_postprocess). Detector card, twenty-sixth session.
+        self.tta, self.merge_iou = tta, merge_iou
         self.split = split  # merged boxes of two overlapping UGVs split in two (split.py); None: plain NMS
         self.refine = refine  # the second pass on full-resolution crops (refine.py); None: first pass only
         self.spin_wait = spin_wait
@@ -195,7 +226,12 @@ class Detector:
             return []
         imgs = [cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if im.ndim == 3 else im for im in imgs]
         batch, geo = self.preprocess(imgs)
-        dets = nms_postprocess(self.forward(batch), self.conf, self.iou, self.max_det, split=self.split)
+        if self.tta:  # one network call for both views; the mirror's candidates join the frame's
+            raw = self.forward(np.ascontiguousarray(np.concatenate([batch, batch[..., ::-1]])))
+            pred = np.concatenate([raw[: len(imgs)], mirror_pred(raw[len(imgs) :], batch.shape[-1])], axis=1)
+        else:
+            pred = self.forward(batch)
+        dets = nms_postprocess(pred, self.conf, self.iou, self.max_det, split=self.split, merge_iou=self.merge_iou)
         out = []
         for d, (r, (px, py)), img in zip(dets, geo, imgs, strict=True):
             d = d.copy()

@@ -47,6 +47,8 @@ def load_model(s: DetectorSettings) -> tuple[Model | None, str]:
             spin_wait=s.spin_wait,
             refine=refine_config(s),
             split=split_config(s),
+            tta=s.tta,
+            merge_iou=s.merge_iou,
         )
         if det.backend == "torch":
             import torch

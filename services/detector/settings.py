@@ -30,6 +30,12 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # A box spanning two overlapping UGVs is replaced by the two boxes it suppressed (split.py): costs a few
     # array operations per kept box.
     split_merged: bool = True
+    # Merge-NMS: each kept box the score-weighted mean of the candidates overlapping it at IoU > merge_iou (0: off).
+    # Costs an IoU matrix per frame; buys box precision (mAP@0.5:0.95), not recall (detector card, 26th session).
+    merge_iou: Annotated[float, Meta(ge=0.0, lt=1.0)] = 0.0
+    # The first pass also on the mirrored frame, both views' candidates in one NMS: more of the hidden and cut-off
+    # UGVs found, at twice the network time (detector card, twenty-sixth session).
+    tta: bool = False
     fleet: bool = False  # take every vehicle's C1 frames (a ground station), newest per vehicle, batched
     max_batch: Annotated[int, Meta(ge=1, le=64)] = 8
     frame_max_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 1.0

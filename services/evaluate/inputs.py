@@ -116,7 +116,9 @@ class Stack:
             raise FileNotFoundError(f"no shipped detector weights at {DEFAULT_ONNX}")
         # As the service runs it: the second pass only where its settings turn it on (UAVUGV_DETECTOR_REFINE).
         s = build_settings(DetectorSettings, "detector", {})
-        return Detector(path, threads=1, refine=refine_config(s), split=split_config(s))
+        return Detector(
+            path, threads=1, refine=refine_config(s), split=split_config(s), tta=s.tta, merge_iou=s.merge_iou
+        )
 
     def _load_heading(self) -> Any:
         from services.heading.core import SHIPPED, HeadingCore, crop_path

@@ -27,17 +27,22 @@ def detect_images(
 ) -> dict[str, list[list[float]]]:
     """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels.
     `second_pass`: the detector's second pass on full-resolution crops (refine.py), on here by default as in
-    `eval detector`; the live detector service runs without it unless its `refine` setting is on."""
+    `eval detector`; the live detector service runs without it unless its `refine` setting is on. The flip
+    test-time augmentation and merge-NMS follow the detector service's settings (`tta`, `merge_iou`; env
+    UAVUGV_DETECTOR_TTA / UAVUGV_DETECTOR_MERGE_IOU), so the boxes are the ones the service would give."""
     import cv2
 
     from services.detector.infer import Detector  # offline tool only: see the module docstring
     from services.detector.refine import DEFAULT_REFINE
+    from services.detector.settings import DetectorSettings
+    from services.runtime.settings import build_settings
 
-    det = Detector(weights, refine=DEFAULT_REFINE if second_pass else None)
+    s = build_settings(DetectorSettings, "detector", {})
+    det = Detector(weights, refine=DEFAULT_REFINE if second_pass else None, tta=s.tta, merge_iou=s.merge_iou)
     # The weights' content, not only their path: new weights exported over the shipped file must not meet old boxes.
     digest = hashlib.sha1(Path(det.weights).read_bytes()).hexdigest()
     key = hashlib.sha1(
-        f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{det.split}|{len(images)}".encode()
+        f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{det.split}|{len(images)}{_options(det)}".encode()
     ).hexdigest()[:16]
     cache = CACHE / f"{key}.json"
     if cache.exists():
@@ -56,6 +61,12 @@ def detect_images(
     CACHE.mkdir(parents=True, exist_ok=True)
     cache.write_text(json.dumps(out))
     return out
+
+
+def _options(det: object) -> str:
+    """The cache key's part for options added later: empty at their defaults, so earlier caches stay valid."""
+    tta, merge = getattr(det, "tta", False), getattr(det, "merge_iou", 0.0)
+    return f"|tta={tta}|merge={merge}" if (tta or merge) else ""
 
 
 def matched_detections(

@@ -258,7 +258,7 @@ class World:
         s = self.uav
         return camera_pose((s.x, s.y, s.z), s.yaw, self.camera_config(camera), self.camera_pitch(camera))
 
-    def _raw(self, camera: Camera, scale: float = 1.0, seg_only: bool = False, seg: bool = True) -> tuple[Any, Any]:
+    def _raw(self, camera: Camera, scale: float = 1.0, seg: bool = True) -> tuple[Any, Any]:
         cam = self.camera_config(camera)
         w, h = max(8, round(cam.width * scale)), max(8, round(cam.height * scale))
         view, proj = gl_matrices(self.camera_pose(camera), cam)
