@@ -76,7 +76,7 @@ def run_bench(
         "cpu": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
         "loadavg_start": round(os.getloadavg()[0], 2),
-        "results": {b: {} for b in backends + (["onnxruntime+refine"] if "onnxruntime" in backends else [])},
+        "results": {b: {} for b in backends + (["onnxruntime+refine", "onnxruntime+tta"] if "onnxruntime" in backends else [])},
     }
     with tempfile.TemporaryDirectory() as tmp:
         for s in sizes:
@@ -89,6 +89,8 @@ def run_bench(
                 out["results"]["onnxruntime"][str(s)] = _time(det, frame, n, 10)
                 det.refine = RefineConfig()
                 out["results"]["onnxruntime+refine"][str(s)] = _time(det, frame, n, 10)
+                det.refine, det.tta, det.merge_iou = None, True, 0.7  # the first pass on both views, merged
+                out["results"]["onnxruntime+tta"][str(s)] = _time(det, frame, n, 10)
     out["loadavg_end"] = round(os.getloadavg()[0], 2)
     return out
 
