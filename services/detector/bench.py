@@ -76,7 +76,9 @@ def run_bench(
         "cpu": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
         "loadavg_start": round(os.getloadavg()[0], 2),
-        "results": {b: {} for b in backends + (["onnxruntime+refine", "onnxruntime+tta"] if "onnxruntime" in backends else [])},
+        "results": {
+            b: {} for b in backends + (["onnxruntime+refine", "onnxruntime+tta"] if "onnxruntime" in backends else [])
+        },
     }
     with tempfile.TemporaryDirectory() as tmp:
         for s in sizes:
