@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench sim": ("services.sim.bench:main", "simulated-lab frames per second at 320/640 per renderer"),
     "train detector": ("services.detector.train:main", "train the YOLOv5 UGV detector on a YOLO-layout dataset"),
     "eval detector": ("services.detector.evaluate:main", "detector mAP/precision/recall/latency on a dataset split"),
+    "eval detector-sets": ("services.detector.sets:main", "the detector on many sets against #4's targets"),
     "bench detector": ("services.detector.bench:main", "detector ms/frame p50/p99, PyTorch and ONNX Runtime"),
     "export detector": ("services.detector.export:main", "a detector training checkpoint -> shipped .pt + .onnx"),
     "train collision": ("services.collision.train:main", "train DroNet on a collision dataset"),

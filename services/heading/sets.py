@@ -27,29 +27,11 @@ import numpy as np
 from services.heading.eval import default_weights, evaluate, tail
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
+from services.sim.recipes import resolve_sets
 
 # Issue #5's targets on hidden generated sets with detector boxes (the paper: 0.1506 / 0.1957 / 0.76).
 TARGETS = {"mae_deg": 0.10, "rmse_deg": 0.13, "max_abs_deg": 0.5}
 FIGURES = ("n", "missed", "mae_deg", "rmse_deg", "max_abs_deg", "over_deg", "p99_abs_deg")
-
-
-def resolve(spec: str, root: Path) -> list[Path]:
-    """Comma-separated folders, recipe names and @tags -> folders (recipes' under `root`), in order, once each."""
-    from services.sim.recipes import load, select, state
-
-    recipes = load()
-    out: list[Path] = []
-    for item in (s.strip() for s in spec.split(",") if s.strip()):
-        if item.startswith("@") or (item in recipes and not Path(item).exists()):
-            for r in select(recipes, [item]):
-                if state(r, root) != "made":
-                    raise ValueError(f"{root / r.name} is not made yet: uavugv dataset make {r.name} --root {root}")
-                out.append(root / r.name)
-        elif (Path(item) / "frames.csv").exists():
-            out.append(Path(item))
-        else:
-            raise ValueError(f"{item}: no frames.csv there, and no recipe or @tag of that name")
-    return list(dict.fromkeys(out))
 
 
 def meets(entry: dict[str, Any]) -> dict[str, bool]:
@@ -175,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"--boxes {a.boxes}: truth or detector", file=sys.stderr)
         return 2
     try:
-        folders = resolve(a.data, Path(a.root))
+        folders = resolve_sets(a.data, Path(a.root))
     except ValueError as exc:
         print(f"uavugv eval heading-sets: {exc}", file=sys.stderr)
         return 2

@@ -109,6 +109,23 @@ def renderer(recipe: Recipe, root: Path) -> str | None:
     return str(value) if value else None
 
 
+def resolve_sets(spec: str, root: Path) -> list[Path]:
+    """Comma-separated folders, recipe names and @tags -> folders (recipes' under `root`), in order, once each."""
+    recipes = load()
+    out: list[Path] = []
+    for item in (s.strip() for s in spec.split(",") if s.strip()):
+        if item.startswith("@") or (item in recipes and not Path(item).exists()):
+            for r in select(recipes, [item]):
+                if state(r, root) != "made":
+                    raise ValueError(f"{root / r.name} is not made yet: uavugv dataset make {r.name} --root {root}")
+                out.append(root / r.name)
+        elif (Path(item) / "frames.csv").exists():
+            out.append(Path(item))
+        else:
+            raise ValueError(f"{item}: no frames.csv there, and no recipe or @tag of that name")
+    return list(dict.fromkeys(out))
+
+
 def _images(folder: Path) -> int:
     n = 0
     for split in ("train", "val", "test"):
