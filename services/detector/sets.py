@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from services.common.cli import unit_interval
+from services.common.plots import save_figure
 
 TARGETS = {"map50": 0.99, "map50_95": 0.85}  # issue #4 (the paper: 0.95 mAP@0.5)
 KEPT = ("images", "boxes", "map50", "map50_95", "precision", "recall", "map50_unflagged", "map50_95_unflagged")
@@ -97,11 +98,7 @@ def draw(report: dict[str, Any], path: Path) -> Path:
     extra = ", ".join(f"{k} {opts[k]}" for k in ("tta", "merge_iou") if opts.get(k))
     fig.suptitle(f"{Path(str(report['weights'])).name}{', ' + extra if extra else ''}: both targets on "
                  f"{report['sets_meeting_all']} of {len(names)} sets", fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

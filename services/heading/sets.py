@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from services.common.plots import save_figure
 from services.heading.eval import default_weights, evaluate, tail
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
@@ -133,11 +134,7 @@ def draw(report: dict[str, Any], path: Path) -> Path:
         ax.legend(fontsize=7)
     fig.suptitle(f"{Path(report['weights']).name}, {report['boxes']} boxes{_pass(report.get('second_pass'))}: all three targets on "
                  f"{report['sets_meeting_all']} of {len(names)} sets", fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
