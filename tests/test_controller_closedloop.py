@@ -32,6 +32,19 @@ def test_closed_loop_trials_succeed(capsys: pytest.CaptureFixture[str], tmp_path
     assert float(out["alignment_mae_deg"]) < 1.0  # type: ignore[arg-type]
     for name in ("summary.csv", "summary.md", "worst_trial.png"):
         assert (tmp_path / name).stat().st_size > 0
+    assert out["replay"] == {}  # nothing failed, nothing to replay
+
+
+def test_a_failed_trial_is_given_its_replay_command(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out = run(capsys, tmp_path, "--trials", "2", "--seed", "5", "--max-time-s", "0.3", "--no-plot")
+    assert out["success_rate"] == 0.0  # no trial lands in 0.3 s
+    replay = out["replay"]
+    assert isinstance(replay, dict) and set(replay) == {"5", "6"}
+    assert (
+        replay["6"]
+        == f"uavugv eval closed-loop --trials 1 --seed 6 --world-seed 5 --inputs {TRUTH} --max-time-s 0.3 --no-plot"
+    )
+    assert replay["6"] in (tmp_path / "summary.md").read_text()
 
 
 def test_closed_loop_with_rendered_frames(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

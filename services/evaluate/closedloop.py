@@ -17,6 +17,7 @@ import argparse
 import json
 import logging
 import math
+import shlex
 import signal
 import sys
 import time
@@ -382,8 +383,31 @@ def controller_settings(pairs: list[str]) -> ControllerSettings:
     return apply_changes(ControllerSettings(), _pairs(pairs))
 
 
+# Flags a replay of one trial sets itself (or drops: it prints to the terminal and writes its own folder).
+_REPLAY_DROP = {"--trials", "--seed", "--world-seed", "--workers", "--out"}
+
+
+def replay_command(argv: list[str], seed: int, world_seed: int) -> str:
+    """The command that runs trial `seed` of a batch alone, in the same world and with the same flags: a trial's
+    world is drawn from --world-seed (the batch's --seed), so `--seed S --trials 1` alone would draw another."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+            continue
+        flag = arg.split("=", 1)[0]
+        if flag in _REPLAY_DROP or arg == "--json":
+            skip = "=" not in arg and flag != "--json"
+            continue
+        kept.append(arg)
+    tail = " ".join(shlex.quote(a) for a in kept)
+    return f"uavugv eval closed-loop --trials 1 --seed {seed} --world-seed {world_seed}" + (f" {tail}" if tail else "")
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    args.argv = list(argv)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if args.trials < 1:
         print(f"uavugv eval closed-loop: --trials {args.trials}: at least 1", file=sys.stderr)
@@ -459,6 +483,9 @@ def _finish(
     summary = summarise(trials, stack, tc, wall_s, args.transport)
     summary["workers"] = args.workers if args.transport == "inproc" else 1
     summary["world_seed"] = args.world_seed
+    summary["replay"] = {
+        str(t.seed): replay_command(getattr(args, "argv", []), t.seed, args.world_seed) for t in trials if not t.success
+    }
     summary["controller"] = msgspec.to_builtins(settings)
     from services.evaluate.report import write_report
 
@@ -479,4 +506,6 @@ def _finish(
             "inputs",
         )
         print("\n".join(f"{k}: {summary[k]}" for k in keys))
+        for seed, cmd in list(summary["replay"].items())[:5]:
+            print(f"failed trial {seed}, alone: {cmd}")
     return 0

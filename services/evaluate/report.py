@@ -56,6 +56,9 @@ def write_report(
         lines.append(f"- {k}: {summary[k]}")
     lines += ["", "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(_fmt(getattr(t, c)) for c in COLUMNS) + " |" for t in trials]
+    if summary.get("replay"):
+        lines += ["", "## Failed trials, each alone (same world, same flags)", ""]
+        lines += [f"- {seed}: `{cmd}`" for seed, cmd in summary["replay"].items()]
     Path(files["md"]).write_text("\n".join(lines) + "\n")
     Path(files["json"]).write_text(json.dumps(summary, indent=1, default=str) + "\n")
     if plot and worst is not None:
