@@ -73,8 +73,7 @@ class RealtimeClock:
 class Tick:
     seq: int
     sim_time_s: float
-    c1: NDArray[np.uint8]
-    c2: NDArray[np.uint8] | None
+    c1: NDArray[np.uint8]  # C2 is drawn by the service after C1 is published (main.py), not here
     poses: list[BodyPose]
     collisions: list[str] = field(default_factory=list)
 
@@ -83,12 +82,11 @@ class SimCore:
     """`update(now, command)` is handed the newest command (or None) and returns a Tick when a frame is due."""
 
     def __init__(self, world: SimWorld, clock: LockstepClock | RealtimeClock, frame_dt: float,
-                 cmd_timeout_s: float, with_c2: bool = True) -> None:  # fmt: skip
+                 cmd_timeout_s: float) -> None:  # fmt: skip
         self.world = world
         self.clock = clock
         self.frame_dt = frame_dt
         self.cmd_timeout_s = cmd_timeout_s
-        self.with_c2 = with_c2
         self.seq = 0
         self.answered_seq = -1
         self.last_cmd_s: float | None = None
@@ -119,9 +117,8 @@ class SimCore:
         if self.lockstep and self.seq > 0:
             self.world.step(self.frame_dt)
         c1, _ = self.world.render("c1", boxes=False)
-        c2 = self.world.render("c2", boxes=False)[0] if self.with_c2 else None
         hits = [str(getattr(c, "body", c)) for c in self.world.collisions()]
-        tick = Tick(self.seq, self.world.time_s, c1, c2, self.world.poses(), hits)
+        tick = Tick(self.seq, self.world.time_s, c1, self.world.poses(), hits)
         self.clock.published(self.seq, now)
         self.seq += 1
         return tick

@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     with World(world_config(s)) as world, Node("sim", s) as node:
         pace = 1.0 / (s.fps * s.lockstep_max_speed) if s.lockstep_max_speed else 0.0
         clock = LockstepClock(s.lockstep_timeout_s, pace) if s.clock == "lockstep" else RealtimeClock(1.0 / s.fps)
-        core = SimCore(world, clock, 1.0 / s.fps, s.cmd_timeout_s, with_c2=False)  # type: ignore[arg-type]
+        core = SimCore(world, clock, 1.0 / s.fps, s.cmd_timeout_s)  # type: ignore[arg-type]
         loop = _Loop(node, core, s)
         # Lockstep wakes on each command; the period only bounds how late the speed cap or the timeout is noticed.
         lockstep_period = min(0.02, s.lockstep_timeout_s, pace / 8 if pace else 0.02)
