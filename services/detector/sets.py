@@ -25,13 +25,16 @@ KEPT = ("images", "boxes", "map50", "map50_95", "precision", "recall", "map50_un
 
 
 def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
-    """Every folder's `eval detector --split all` figures against the targets; `options`: run_eval's keywords."""
+    """Every folder's `eval detector --split all` figures against the targets; `options`: run_eval's keywords, but
+    `refine` a bool (the default second pass or none), so they go into the report as they are."""
     from services.detector.evaluate import run_eval
+    from services.detector.refine import DEFAULT_REFINE
 
+    kwargs = {**options, "refine": DEFAULT_REFINE if options["refine"] else None}
     sets, weights = [], None
     for i, folder in enumerate(folders, 1):
         t0 = time.monotonic()
-        r = run_eval(str(folder), split="all", **options)
+        r = run_eval(str(folder), split="all", **kwargs)
         entry: dict[str, Any] = {"data": str(folder), **{k: r[k] for k in KEPT if k in r}}
         entry["recall_by_group"] = {g: v["recall"] for g, v in r.get("groups", {}).items()}
         entry["meets"] = {k: bool(entry[k] >= v) for k, v in TARGETS.items()}
@@ -116,7 +119,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--against", default=None, metavar="OLD.json", help="an earlier detector-sets report")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
     a = p.parse_args(argv)
-    from services.detector.refine import DEFAULT_REFINE
     from services.sim.recipes import resolve_sets
 
     try:
@@ -133,12 +135,11 @@ def main(argv: list[str] | None = None) -> int:
         "imgsz": None,
         "backend": "auto",
         "threads": a.threads,
-        "refine": DEFAULT_REFINE if a.refine else None,
+        "refine": a.refine,
         "tta": a.tta,
         "merge_iou": a.merge_iou,
     }
     report = score_sets(folders, options)
-    report["options"]["refine"] = a.refine
     if old is not None:
         report["against"] = against(report, old)
     report["plot"] = str(draw(report, Path(a.out) / "sets.png"))

@@ -484,7 +484,7 @@ def _finish(
     summary["workers"] = args.workers if args.transport == "inproc" else 1
     summary["world_seed"] = args.world_seed
     summary["replay"] = {
-        str(t.seed): replay_command(getattr(args, "argv", []), t.seed, args.world_seed) for t in trials if not t.success
+        str(t.seed): replay_command(args.argv, t.seed, args.world_seed) for t in trials if not t.success
     }
     summary["controller"] = msgspec.to_builtins(settings)
     from services.evaluate.report import write_report

@@ -11,6 +11,7 @@ import hashlib
 import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -63,10 +64,9 @@ def detect_images(
     return out
 
 
-def _options(det: object) -> str:
+def _options(det: Any) -> str:
     """The cache key's part for options added later: empty at their defaults, so earlier caches stay valid."""
-    tta, merge = getattr(det, "tta", False), getattr(det, "merge_iou", 0.0)
-    return f"|tta={tta}|merge={merge}" if (tta or merge) else ""
+    return f"|tta={det.tta}|merge={det.merge_iou}" if (det.tta or det.merge_iou) else ""
 
 
 def matched_detections(
