@@ -19,6 +19,7 @@ from typing import Any
 
 from services.common.cli import unit_interval
 from services.common.plots import save_figure
+from services.common.sets import compare_sets
 
 TARGETS = {"map50": 0.99, "map50_95": 0.85}  # issue #4 (the paper: 0.95 mAP@0.5)
 KEPT = ("images", "boxes", "map50", "map50_95", "precision", "recall", "map50_unflagged", "map50_95_unflagged")
@@ -62,19 +63,8 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
 
 def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
     """Each set's two mAPs now and in `old`, matched by folder name."""
-    now = {Path(s["data"]).name: s for s in report["sets"]}
-    before = {Path(s["data"]).name: s for s in old.get("sets", [])}
-    both = [n for n in now if n in before]
-    pick = lambda e: {k: e[k] for k in TARGETS}  # noqa: E731
-    return {
-        "weights": old.get("weights"),
-        "options": old.get("options"),
-        "sets": {n: {"now": pick(now[n]), "before": pick(before[n])} for n in both},
-        "sets_meeting_all": {
-            "now": sum(now[n]["all_met"] for n in both),
-            "before": sum(before[n]["all_met"] for n in both),
-        },
-    }
+    matched, _ = compare_sets(report["sets"], old.get("sets", []), lambda e: {k: e[k] for k in TARGETS})
+    return {"weights": old.get("weights"), "options": old.get("options"), **matched}
 
 
 def draw(report: dict[str, Any], path: Path) -> Path:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from services.common.plots import save_figure
+from services.common.sets import compare_sets
 from services.heading.eval import default_weights, evaluate, tail
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
@@ -94,15 +95,10 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
     def pick(entry: dict[str, Any]) -> dict[str, Any]:
         return {**{k: entry[k] for k in COMPARED}, "over_0.5": entry["over_deg"]["0.5"]}
 
-    now = {Path(s["data"]).name: s for s in report["sets"]}
-    before = {Path(s["data"]).name: s for s in old.get("sets", [])}
-    both = [n for n in now if n in before]
-    per_set = {n: {"now": pick(now[n]), "before": pick(before[n])} for n in both}
-    out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), "sets": per_set}
-    if "pooled" in old and len(both) == len(now) == len(before):  # pooled only over the same sets
+    matched, same = compare_sets(report["sets"], old.get("sets", []), pick)
+    out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), **matched}
+    if "pooled" in old and same:  # pooled only over the same sets
         out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
-    out["sets_meeting_all"] = {"now": sum(now[n]["all_met"] for n in both),
-                               "before": sum(before[n]["all_met"] for n in both)}  # fmt: skip
     return out
 
 
