@@ -157,3 +157,24 @@ def test_ugv_distance_option_bounds_where_ugvs_start() -> None:
     assert starts and all(2.0 - 1e-6 <= math.hypot(t.x - ox, t.y - oy) <= 3.5 + 1e-6 for t in starts)
     with pytest.raises(SystemExit, match="ugv-distance"):
         build_config(parser().parse_args(["--out", "x", "--frames", "1", "--ugv-distance", "4-2"]))
+
+
+def test_amodal_sets_label_the_whole_ugv_and_keep_the_visible_box(tmp_path: Path) -> None:
+    cfg = WorldConfig(
+        seed=7, c1=CameraConfig(width=160, height=160), amodal_boxes=True, obstacle_count=(3, 5), ugv_count=(3, 5)
+    )
+    generate(tmp_path, N, 7, cfg, workers=1, progress=False)
+    rows = _read(tmp_path / "frames.csv")
+    assert rows and {"vx1", "vy1", "vx2", "vy2"} <= set(rows[0])
+    assert any(r["x1"] != r["vx1"] or r["x2"] != r["vx2"] for r in rows)  # some UGV is partly hidden
+    for r in rows:
+        whole = [int(r[k]) for k in ("x1", "y1", "x2", "y2")]
+        seen = [int(r[k]) for k in ("vx1", "vy1", "vx2", "vy2")]
+        assert whole[0] <= seen[0] and whole[1] <= seen[1] and whole[2] >= seen[2] and whole[3] >= seen[3]
+        label = tmp_path / r["image"].replace("images/", "labels/").replace(".png", ".txt")
+        w, h = int(r["width"]), int(r["height"])
+        want = [(whole[0] + whole[2]) / (2 * w), (whole[1] + whole[3]) / (2 * h)]
+        assert any(
+            abs(float(ln.split()[1]) - want[0]) < 1e-5 and abs(float(ln.split()[2]) - want[1]) < 1e-5
+            for ln in label.read_text().splitlines()
+        )

@@ -164,3 +164,17 @@ def test_a_frame_without_boxes_is_the_same_frame(world: World) -> None:
         frames.append(img)
         assert bool(found) == boxes
     assert np.array_equal(frames[0], frames[1])
+
+
+def test_amodal_box_is_the_box_with_nothing_in_front() -> None:
+    cfg = WorldConfig(seed=5, c1=SMALL, amodal_boxes=True)
+    ugvs = (parked(5.0, 0.0, 0.5),)
+    post = Obstacle(kind="box", x=3.0, y=0.35, size=(0.3, 0.6, 1.2), grey=0.4)  # hides the UGV's left side
+    with World(cfg) as w:
+        w.reset(scene=Scene(seed=0, uav=(0.0, 0.0, 1.5, 0.0), c1_pitch_deg=20.0, ugvs=ugvs))
+        (alone,) = [b for b in w.render("c1")[1] if b.kind == "ugv"]
+        w.reset(scene=Scene(seed=0, uav=(0.0, 0.0, 1.5, 0.0), c1_pitch_deg=20.0, ugvs=ugvs, obstacles=(post,)))
+        (hidden,) = [b for b in w.render("c1")[1] if b.kind == "ugv"]
+    assert alone.amodal == alone.xyxy  # nothing in front: the amodal box is the visible box
+    assert hidden.visible_frac < 0.9 and hidden.x1 > alone.x1  # the post hides the left part
+    assert hidden.amodal == alone.xyxy  # ...and the amodal box is the whole UGV's, as if the post were not there

@@ -75,6 +75,9 @@ class WorldConfig(msgspec.Struct, frozen=True, kw_only=True):
     # Labels: a UGV with less than this share of its unoccluded pixels visible is flagged occluded.
     occlusion_threshold: float = 0.5
     occlusion: Literal["hull", "render"] = "hull"  # how the unoccluded pixel count is found (labels.py)
+    # Amodal UGV boxes: the extent a partly hidden UGV would cover with nothing in front (one more render per
+    # hidden UGV), kept beside the visible box; the detection task labels with it when set.
+    amodal_boxes: bool = False
     max_ugvs: int = 6  # bodies pre-loaded (the pool); ugv_count may not exceed it
     max_obstacles: int = 8
 

@@ -69,6 +69,8 @@ def build_config(a: argparse.Namespace) -> WorldConfig:
         over["uav_pose"] = a.uav_pose
     if a.pitch_range:
         over["c1_pitch_deg"] = _range(a.pitch_range)
+    if a.amodal:
+        over["amodal_boxes"] = True
     base = WorldConfig()
     c1 = msgspec.structs.replace(
         base.c1,
@@ -257,6 +259,11 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SHARE",
         help="share of UGVs (after the first) that drive in formation with another, one behind the other (0)",
+    )
+    p.add_argument(
+        "--amodal",
+        action="store_true",
+        help="detection: label each UGV with the box it would have with nothing in front (visible box kept as vx1..vy2)",
     )
     p.add_argument("--renderer", default="auto", choices=["auto", "egl", "tiny"])
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))

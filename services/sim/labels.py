@@ -5,7 +5,9 @@ is checked only when a body nearer to the camera overlaps a UGV's projected exte
 pixels over the pixels it would cover unoccluded (1.0 when nothing can hide it). `occlusion="render"` measures the
 unoccluded count exactly with a second, small segmentation render with everything else moved away;
 `occlusion="hull"` (default: a render costs as much as the frame) counts the pixels of the UGV's projected box
-hull that show a nearer body — a slight over-estimate of what is hidden.
+hull that show a nearer body — a slight over-estimate of what is hidden. With `amodal_boxes` each UGV also gets
+the box it would have with nothing in front (`amodal`): a second, full-size render of it alone when something
+can hide it, the visible box otherwise.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class VisibleBox:
     visible_frac: float = 1.0
     cut_off: bool = False  # touches the image border: part of the body is outside the view
     occluded: bool = False  # visible_frac below the world's occlusion threshold
+    amodal: tuple[int, int, int, int] | None = None  # UGVs, with `amodal_boxes`: the extent were nothing in front
 
     @property
     def flagged(self) -> bool:
@@ -128,6 +131,22 @@ def _hull_hidden(
     return int((np.isin(seg[y0:y1, x0:x1], occluders) & (mask > 0)).sum())
 
 
+def _amodal(
+    world: World, camera: Camera, uids: list[int], visible: tuple[int, int, int, int]
+) -> tuple[int, int, int, int]:
+    """The box of `uids` rendered alone at full size (what hides them moved away), never smaller than the visible
+    box; clipped to the image like every label."""
+    ys, xs = np.nonzero(world.isolated_mask(camera, uids, 1.0))
+    if ys.size == 0:
+        return visible
+    return (
+        min(visible[0], int(xs.min())),
+        min(visible[1], int(ys.min())),
+        max(visible[2], int(xs.max()) + 1),
+        max(visible[3], int(ys.max()) + 1),
+    )
+
+
 def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[VisibleBox]:
     h, w = seg.shape
     stats = _per_uid(seg, world._floor_max)
@@ -135,10 +154,13 @@ def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[
     thr = world.config.occlusion_threshold
     scale = min(1.0, 192.0 / w)  # the occlusion pass only counts pixels: a small render will do
 
-    def make(name: str, kind: str, uids: list[int], frac: float = 1.0) -> VisibleBox:
+    def make(name: str, kind: str, uids: list[int], frac: float = 1.0, hidden: bool = False) -> VisibleBox:
         x1, y1, x2, y2, n = _union([stats[u] for u in uids if u in stats])
         cut = x1 <= 0 or y1 <= 0 or x2 >= w or y2 >= h
-        return VisibleBox(name, kind, x1, y1, x2, y2, n, frac, cut, frac < thr)
+        amodal = None
+        if kind == "ugv" and world.config.amodal_boxes:
+            amodal = _amodal(world, camera, uids, (x1, y1, x2, y2)) if hidden else (x1, y1, x2, y2)
+        return VisibleBox(name, kind, x1, y1, x2, y2, n, frac, cut, frac < thr, amodal)
 
     out: list[VisibleBox] = []
     for i, (u, p) in enumerate(world.active_ugvs()):
@@ -153,7 +175,7 @@ def extract_boxes(world: World, camera: Camera, seg: NDArray[np.int32]) -> list[
             else:
                 full = visible + _hull_hidden(world, camera, u, occluders, seg, pose)
             frac = min(1.0, visible / full) if full > 0 else 1.0
-        out.append(make(f"ugv{i}", "ugv", [u, p], frac))
+        out.append(make(f"ugv{i}", "ugv", [u, p], frac, hidden=bool(occluders)))
         if p in stats:
             out.append(make(f"pad{i}", "pad", [p]))
     for uid in world.movable():

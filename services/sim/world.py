@@ -284,8 +284,8 @@ class World:
         self.frame_index += 1
         return image, (extract_boxes(self, camera, seg) if boxes else [])
 
-    def isolated_pixels(self, camera: Camera, uids: list[int], scale: float) -> int:
-        """Pixels `uids` would cover with every other movable body out of the way (for the occlusion share)."""
+    def isolated_mask(self, camera: Camera, uids: list[int], scale: float) -> NDArray[np.bool_]:
+        """Where `uids` would show with every other movable body out of the way, at `scale` of the camera's size."""
         others = [u for u in self._ugvs + self._pads + self._obstacles if u not in uids]
         saved = [pb.getBasePositionAndOrientation(u, physicsClientId=self.client) for u in others]
         for u in others:
@@ -293,7 +293,11 @@ class World:
         _, seg = self._raw(camera, scale)
         for u, (pos, orn) in zip(others, saved, strict=True):
             pb.resetBasePositionAndOrientation(u, pos, orn, physicsClientId=self.client)
-        return int(np.isin(seg, uids).sum() / (scale * scale))
+        return np.isin(seg, uids)
+
+    def isolated_pixels(self, camera: Camera, uids: list[int], scale: float) -> int:
+        """Pixels `uids` would cover with every other movable body out of the way (for the occlusion share)."""
+        return int(self.isolated_mask(camera, uids, scale).sum() / (scale * scale))
 
     # --- ground truth
     def active_ugvs(self) -> list[tuple[int, int]]:

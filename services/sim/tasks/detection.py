@@ -47,6 +47,8 @@ class DetectionTask:
         self._at = (-1, -1)
 
     def world_config(self, base: WorldConfig) -> WorldConfig:
+        if base.amodal_boxes:
+            self.columns = COLUMNS + ("vx1", "vy1", "vx2", "vy2")
         return base
 
     def group(self, index: int) -> int:
@@ -74,11 +76,14 @@ class DetectionTask:
             if b.kind != "ugv" or b.pixels < self.min_pixels:
                 continue
             t = truth[b.name]
-            bw, bh = b.x2 - b.x1, b.y2 - b.y1
-            cx, cy = (b.x1 + b.x2) / (2 * w), (b.y1 + b.y2) / (2 * h)
+            # amodal sets label the whole UGV (x1..y2) and keep the visible box beside it (vx1..vy2)
+            x1, y1, x2, y2 = b.amodal if b.amodal is not None else b.xyxy
+            bw, bh = x2 - x1, y2 - y1
+            cx, cy = (x1 + x2) / (2 * w), (y1 + y2) / (2 * h)
             yolo.append((0, cx, cy, bw / w, bh / h))
+            visible = {"vx1": b.x1, "vy1": b.y1, "vx2": b.x2, "vy2": b.y2} if b.amodal is not None else {}
             rows.append({
-                "ugv": b.name, "x1": b.x1, "y1": b.y1, "x2": b.x2, "y2": b.y2,
+                "ugv": b.name, "x1": x1, "y1": y1, "x2": x2, "y2": y2, **visible,
                 "cx": round(cx, 6), "cy": round(cy, 6), "area": round(bw * bh / (w * h), 8),
                 "aspect": round(bh / bw, 6),
                 "uav_x": round(s.x, 5), "uav_y": round(s.y, 5), "uav_yaw_deg": round(world.uav_yaw_deg(), 5),
