@@ -22,8 +22,16 @@ def test_committed_recipes_parse_and_hold_the_cards_sets() -> None:
     # The first held-out set as the heading card gives it (seed 23, 800 frames, the paper's lab at 640).
     assert all_sets["heading_ho"].args == ["--frames", "800", "--seed", "23", "--imgsz", "640"]
     assert len(select(all_sets, ["@collision-heldout"])) == 6 and len(select(all_sets, ["@landing-train"])) == 4
-    task_seeds = [(_opt(r.args, "--task", "detection"), _opt(r.args, "--seed", "0")) for r in all_sets.values()]
-    assert len(task_seeds) == len(set(task_seeds)), "two recipes of one task share a seed: their sets would overlap"
+    # Two recipes of one task may share a seed only as twins: the same frames labelled two ways (`--amodal`), both
+    # on the same side of the train/test line. Any other shared seed would put the same frames in two sets.
+    by_seed: dict[tuple[str, str], list[recipes.Recipe]] = {}
+    for r in all_sets.values():
+        by_seed.setdefault((_opt(r.args, "--task", "detection"), _opt(r.args, "--seed", "0")), []).append(r)
+    for key, group in by_seed.items():
+        frames = {tuple(a for a in r.args if a != "--amodal") for r in group}
+        roles = {any("test" in t or "heldout" in t or "tune" in t for t in r.tags) for r in group}
+        assert len(frames) == 1 and len(roles) == 1, f"recipes {[r.name for r in group]} share {key}: sets overlap"
+    assert any(len(g) == 2 for g in by_seed.values())  # the amodal twins are there
 
 
 def _opt(args: list[str], flag: str, default: str) -> str:
