@@ -47,6 +47,7 @@ class DetectionTask:
         self._at = (-1, -1)
 
     def world_config(self, base: WorldConfig) -> WorldConfig:
+        # The columns follow the config: the generator calls this before it writes the frames.csv header.
         if base.amodal_boxes:
             self.columns = COLUMNS + ("vx1", "vy1", "vx2", "vy2")
         return base
