@@ -302,7 +302,7 @@ def test_hard_rows_are_the_clean_partly_hidden_ones() -> None:
     assert not crop.hard_rows(rows).any()
 
 
-def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
+def test_detector_boxes_are_matched_at_iou_half_and_misses_and_extras_counted(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from services.heading import detector_adapter
@@ -311,8 +311,11 @@ def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
     cam = Camera.from_fov(640, 640)
     rows = load_rows(write(tmp_path / "d", generate(3, 9, cam), cam, 60.0))
     b = rows.xyxy
-    fake = {  # image -> detections: a shifted match, a miss (IoU < 0.5), nothing
-        rows.image[0]: [[b[0, 0] + 2, b[0, 1], b[0, 2] + 2, b[0, 3], 0.9]],
+    fake = {  # image -> detections: a shifted match and a worse duplicate, a miss (IoU < 0.5), nothing
+        rows.image[0]: [
+            [b[0, 0] + 3, b[0, 1], b[0, 2] + 3, b[0, 3], 0.5],
+            [b[0, 0] + 2, b[0, 1], b[0, 2] + 2, b[0, 3], 0.9],
+        ],
         rows.image[1]: [[b[1, 0] + 0.8 * (b[1, 2] - b[1, 0]), b[1, 1], b[1, 2] + 50, b[1, 3], 0.9]],
     }
     monkeypatch.setattr(detector_adapter, "detect_images", lambda *a, **k: fake)
@@ -320,6 +323,28 @@ def test_detector_boxes_are_matched_at_iou_half_and_misses_counted(
     assert matched.tolist() == [True, False, False]
     np.testing.assert_allclose(xyxy[0], b[0] + [2, 0, 2, 0])
     np.testing.assert_allclose(xyxy[1:], b[1:])  # unmatched rows keep their truth box but are flagged
+    extra = detector_adapter.extra_detections(rows, tmp_path / "d", None)
+    assert [extra[im] for im in rows.image] == [1, 1, 0]  # the duplicate; the box that matches nothing
+
+
+def test_eval_with_detector_boxes_counts_extra_detections(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from services.heading import detector_adapter
+    from services.heading import eval as heading_eval
+    from services.heading.dataset import load_rows
+
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "d", generate(40, 5, cam), cam, 60.0)
+    rows = load_rows(data)
+    fake = {im: [] for im in rows.image.tolist()}
+    for box, im in zip(rows.xyxy, rows.image, strict=True):  # every UGV found ...
+        fake[im].append([*box.tolist(), 0.9])
+    fake[rows.image[0]].append([0.0, 0.0, 20.0, 20.0, 0.8])  # ... and a box on nothing in one frame
+    monkeypatch.setattr(detector_adapter, "detect_images", lambda *a, **k: fake)
+    x, y = _xy(64, 3)
+    pred = fit(x, y, ModelConfig("paper", (8, 4), True), TrainConfig(epochs=1))
+    report = heading_eval.evaluate(str(data), pred, ["all"], "detector")
+    assert report["all"]["extra"] == 1 and report["all"]["missed"] == 0
+    assert "extra" not in heading_eval.evaluate(str(data), pred, ["all"], "truth")["all"]
 
 
 def test_detector_boxes_with_and_without_the_second_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

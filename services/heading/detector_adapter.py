@@ -80,15 +80,39 @@ def matched_detections(
     matched = np.zeros(len(rows), bool)
     for image in images:
         idx = np.flatnonzero(rows.image == image)
-        d = np.asarray(dets.get(image, []), float).reshape(-1, 5)
-        if not len(d):
-            continue
-        iou = iou_matrix(rows.xyxy[idx], d[:, :4])
-        while True:
-            r, c = np.unravel_index(np.argmax(iou), iou.shape)
-            if iou[r, c] < MATCH_IOU:
-                break
+        d = _detections(dets, image)
+        for r, c in match_image(rows.xyxy[idx], d):
             xyxy[idx[r]] = d[c, :4]
             matched[idx[r]] = True
-            iou[r, :], iou[:, c] = -1, -1
     return xyxy, matched
+
+
+def extra_detections(rows: Rows, data_dir: str | Path, weights: str | None, second_pass: bool = True) -> dict[str, int]:
+    """image -> its detections that match no labelled UGV (the same greedy pass as matched_detections): false
+    positives and duplicates. The heading figures score matched rows only, so without this count a detector
+    change that adds boxes (a looser NMS, a lower conf) would look free."""
+    images = sorted(set(rows.image.tolist()))
+    dets = detect_images(data_dir, images, weights, second_pass)  # cached by the matching pass before it
+    out = {}
+    for image in images:
+        d = _detections(dets, image)
+        out[image] = len(d) - len(match_image(rows.xyxy[rows.image == image], d))
+    return out
+
+
+def _detections(dets: dict[str, list[list[float]]], image: str) -> np.ndarray:
+    return np.asarray(dets.get(image, []), float).reshape(-1, 5)
+
+
+def match_image(truth: np.ndarray, d: np.ndarray) -> list[tuple[int, int]]:
+    """(truth index, detection index) pairs at IoU >= MATCH_IOU, greedy by IoU, each box used once."""
+    if not len(truth) or not len(d):
+        return []
+    iou = iou_matrix(truth, d[:, :4])
+    pairs = []
+    while True:
+        r, c = np.unravel_index(np.argmax(iou), iou.shape)
+        if iou[r, c] < MATCH_IOU:
+            return pairs
+        pairs.append((int(r), int(c)))
+        iou[r, :], iou[:, c] = -1, -1

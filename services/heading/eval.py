@@ -2,7 +2,8 @@
 
 Prints one JSON object: per evaluated split (`val`, `test` or `all`) the network's mse_deg2 / mae_deg /
 rmse_deg / max_abs_deg / n, the baseline's under `baseline`, the rows left out (`occluded`, `cut_off`) and, with
-detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`), the error per kind of row
+detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`) and the detections that
+matched no labelled UGV in the frames that have one (`extra`: false positives and duplicates), the error per kind of row
 (`groups`: overlapping, partly hidden, at the border, plain; see groups.py); with `--worst N`, the N rows with
 the largest errors (`worst`); the rows over 0.25 / 0.5 / 1 deg (`over_deg`: the max target is a count of zero over
 0.5, and the count says more than the max alone) and the 99th percentile (`p99_abs_deg`); with `--predictions
@@ -25,6 +26,7 @@ import numpy as np
 from services.heading.baseline import Camera, baseline_heading_deg, camera_for_dataset
 from services.heading.core import SHIPPED, SHIPPED_CROP, crop_path
 from services.heading.dataset import Rows, load_rows
+from services.heading.detector_adapter import extra_detections
 from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.groups import group_table, row_groups
 from services.heading.model import Predictor
@@ -58,6 +60,7 @@ def evaluate(
     rows = load_rows(data)
     camera = camera_for_dataset(data, int(rows.width[0]), int(rows.height[0]), fov_deg, pitch_deg)
     xyxy, matched = boxes_for(rows, data, boxes, detector_weights, second_pass)
+    extra = extra_detections(rows, data, detector_weights, second_pass) if boxes == "detector" else None
     model = None
     if not isinstance(predictor, Predictor):  # a crop model (crop.py): it reads each box's pixels from the images
         from services.heading.crop import load_crop
@@ -111,6 +114,8 @@ def evaluate(
         entry["occluded"] = int((in_split & rows.occluded).sum())
         entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
+        if extra is not None:
+            entry["extra"] = sum(extra[im] for im in set(rows.image[in_split].tolist()))
         entry["groups"] = group_table(groups, keep, mean - true)
         entry.update(tail(mean - true))
         if info["members"] > 1:

@@ -63,16 +63,20 @@ def score_sets(
         report = evaluate(str(folder), predictor, ["all"], boxes, detector_weights, fov_deg, pitch_deg,
                           None, predictions=csv_path, second_pass=second_pass)  # fmt: skip
         entry = {"data": str(folder), **{k: report["all"][k] for k in FIGURES}}
+        if "extra" in report["all"]:  # detector boxes only
+            entry["extra"] = report["all"]["extra"]
         entry["meets"] = meets(entry)
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
         errors.append(read_errors(csv_path))
         print(f"[{i}/{len(folders)}] {folder.name}: MAE {entry['mae_deg']:.4f} RMSE {entry['rmse_deg']:.4f} "
-              f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed) "
+              f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed{_extra(entry)}) "
               f"{'all met' if entry['all_met'] else 'missed'} in {time.monotonic() - t0:.0f} s",
               file=sys.stderr)  # fmt: skip
     err = np.concatenate(errors) if errors else np.zeros(0)
     pooled = {**metrics(err, np.zeros_like(err)), **tail(err), "missed": sum(s["missed"] for s in sets)}
+    if all("extra" in s for s in sets):
+        pooled["extra"] = sum(s["extra"] for s in sets)
     return {
         "weights": str(weights),
         "boxes": boxes,
@@ -84,6 +88,10 @@ def score_sets(
         "sets_meeting": {k: sum(s["meets"][k] for s in sets) for k in TARGETS},
         "predictions": str(out),
     }
+
+
+def _extra(entry: dict[str, Any]) -> str:
+    return f", {entry['extra']} extra" if "extra" in entry else ""
 
 
 COMPARED = ("mae_deg", "rmse_deg", "max_abs_deg")
