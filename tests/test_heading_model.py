@@ -324,7 +324,8 @@ def test_detector_boxes_are_matched_at_iou_half_and_misses_and_extras_counted(
     np.testing.assert_allclose(xyxy[0], b[0] + [2, 0, 2, 0])
     np.testing.assert_allclose(xyxy[1:], b[1:])  # unmatched rows keep their truth box but are flagged
     extra = detector_adapter.extra_detections(rows, tmp_path / "d", None)
-    assert [extra[im] for im in rows.image] == [1, 1, 0]  # the duplicate; the box that matches nothing
+    # the duplicate (on the UGV); the box too far off its UGV to match it (it still touches it); nothing
+    assert [extra[im] for im in rows.image] == [(1, 0), (1, 0), (0, 0)]
 
 
 def test_eval_with_detector_boxes_counts_extra_detections(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -343,8 +344,12 @@ def test_eval_with_detector_boxes_counts_extra_detections(tmp_path: Path, monkey
     x, y = _xy(64, 3)
     pred = fit(x, y, ModelConfig("paper", (8, 4), True), TrainConfig(epochs=1))
     report = heading_eval.evaluate(str(data), pred, ["all"], "detector")
-    assert report["all"]["extra"] == 1 and report["all"]["missed"] == 0
+    assert report["all"]["extra"] == report["all"]["extra_on_nothing"] == 1 and report["all"]["missed"] == 0
     assert "extra" not in heading_eval.evaluate(str(data), pred, ["all"], "truth")["all"]
+    from services.heading.sets import score_sets
+
+    sets = score_sets([data, data], pred.save(tmp_path / "h.json"), tmp_path / "sets")  # detector boxes by default
+    assert sets["sets"][0]["extra"] == 1 and sets["pooled"]["extra_on_nothing"] == 2
 
 
 def test_detector_boxes_with_and_without_the_second_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

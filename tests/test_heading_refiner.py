@@ -100,7 +100,9 @@ def test_train_refiner_cli_then_crop_training_and_eval_read_through_it(
 
     monkeypatch.setattr(train, "boxes_for", fake_detector)
     monkeypatch.setattr(heading_eval, "boxes_for", fake_detector)
-    monkeypatch.setattr(heading_eval, "extra_detections", lambda rows, *a, **k: dict.fromkeys(rows.image.tolist(), 0))
+    monkeypatch.setattr(
+        heading_eval, "extra_detections", lambda rows, *a, **k: dict.fromkeys(rows.image.tolist(), (0, 0))
+    )
     assert rf.main(["--data", data, "--out", str(tmp_path / "ref"), "--epochs", "1", "--width", "8"]) == 0
     report = json.loads((tmp_path / "ref" / "train.json").read_text())
     assert report["val_test_detector_boxes"]["n"] > 0 and set(report["val_test_detector_boxes"]) >= {"before", "after"}

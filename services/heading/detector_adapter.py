@@ -87,16 +87,23 @@ def matched_detections(
     return xyxy, matched
 
 
-def extra_detections(rows: Rows, data_dir: str | Path, weights: str | None, second_pass: bool = True) -> dict[str, int]:
-    """image -> its detections that match no labelled UGV (the same greedy pass as matched_detections): false
-    positives and duplicates. The heading figures score matched rows only, so without this count a detector
-    change that adds boxes (a looser NMS, a lower conf) would look free."""
+def extra_detections(
+    rows: Rows, data_dir: str | Path, weights: str | None, second_pass: bool = True
+) -> dict[str, tuple[int, int]]:
+    """image -> (its detections that match no labelled UGV, the part of them that touches none at all), by the
+    same greedy pass as matched_detections. The first holds duplicates, pieces of a UGV cut in two by what hides
+    it, and boxes too far off a UGV to match; the second, false positives proper. The heading figures score
+    matched rows only, so without these counts a detector change that adds boxes (a looser NMS, a lower conf)
+    would look free."""
     images = sorted(set(rows.image.tolist()))
     dets = detect_images(data_dir, images, weights, second_pass)  # cached by the matching pass before it
     out = {}
     for image in images:
-        d = _detections(dets, image)
-        out[image] = len(d) - len(match_image(rows.xyxy[rows.image == image], d))
+        d, truth = _detections(dets, image), rows.xyxy[rows.image == image]
+        used = {c for _, c in match_image(truth, d)}
+        rest = [c for c in range(len(d)) if c not in used]
+        touches = iou_matrix(d[rest, :4], truth).max(axis=1) > 0 if rest and len(truth) else np.zeros(len(rest), bool)
+        out[image] = (len(rest), int((~touches).sum()))
     return out
 
 

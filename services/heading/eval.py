@@ -3,7 +3,8 @@
 Prints one JSON object: per evaluated split (`val`, `test` or `all`) the network's mse_deg2 / mae_deg /
 rmse_deg / max_abs_deg / n, the baseline's under `baseline`, the rows left out (`occluded`, `cut_off`) and, with
 detector boxes, the ground-truth UGVs no detection matched at IoU >= 0.5 (`missed`) and the detections that
-matched no labelled UGV in the frames that have one (`extra`: false positives and duplicates), the error per kind of row
+matched no labelled UGV in the frames that have one (`extra`: duplicates, pieces, false positives; of them
+`extra_on_nothing` touch no labelled UGV at all), the error per kind of row
 (`groups`: overlapping, partly hidden, at the border, plain; see groups.py); with `--worst N`, the N rows with
 the largest errors (`worst`); the rows over 0.25 / 0.5 / 1 deg (`over_deg`: the max target is a count of zero over
 0.5, and the count says more than the max alone) and the 99th percentile (`p99_abs_deg`); with `--predictions
@@ -115,7 +116,8 @@ def evaluate(
         entry["cut_off"] = int((in_split & rows.cut_off).sum())
         entry["missed"] = int((in_split & rows.clean & ~matched).sum())
         if extra is not None:
-            entry["extra"] = sum(extra[im] for im in set(rows.image[in_split].tolist()))
+            counts = [extra[im] for im in set(rows.image[in_split].tolist())]
+            entry["extra"], entry["extra_on_nothing"] = (sum(c[k] for c in counts) for k in (0, 1))
         entry["groups"] = group_table(groups, keep, mean - true)
         entry.update(tail(mean - true))
         if info["members"] > 1:

@@ -34,6 +34,7 @@ from services.sim.recipes import resolve_sets
 # Issue #5's targets on hidden generated sets with detector boxes (the paper: 0.1506 / 0.1957 / 0.76).
 TARGETS = {"mae_deg": 0.10, "rmse_deg": 0.13, "max_abs_deg": 0.5}
 FIGURES = ("n", "missed", "mae_deg", "rmse_deg", "max_abs_deg", "over_deg", "p99_abs_deg")
+EXTRA = ("extra", "extra_on_nothing")  # with detector boxes: eval.py
 
 
 def meets(entry: dict[str, Any]) -> dict[str, bool]:
@@ -64,7 +65,7 @@ def score_sets(
                           None, predictions=csv_path, second_pass=second_pass)  # fmt: skip
         entry = {"data": str(folder), **{k: report["all"][k] for k in FIGURES}}
         if "extra" in report["all"]:  # detector boxes only
-            entry["extra"] = report["all"]["extra"]
+            entry.update({k: report["all"][k] for k in EXTRA})
         entry["meets"] = meets(entry)
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
@@ -76,7 +77,7 @@ def score_sets(
     err = np.concatenate(errors) if errors else np.zeros(0)
     pooled = {**metrics(err, np.zeros_like(err)), **tail(err), "missed": sum(s["missed"] for s in sets)}
     if all("extra" in s for s in sets):
-        pooled["extra"] = sum(s["extra"] for s in sets)
+        pooled.update({k: sum(s[k] for s in sets) for k in EXTRA})
     return {
         "weights": str(weights),
         "boxes": boxes,
@@ -91,7 +92,7 @@ def score_sets(
 
 
 def _extra(entry: dict[str, Any]) -> str:
-    return f", {entry['extra']} extra" if "extra" in entry else ""
+    return f", {entry['extra']} extra ({entry['extra_on_nothing']} on nothing)" if "extra" in entry else ""
 
 
 COMPARED = ("mae_deg", "rmse_deg", "max_abs_deg")
