@@ -76,7 +76,7 @@ def score_sets(
               file=sys.stderr)  # fmt: skip
     err = np.concatenate(errors) if errors else np.zeros(0)
     pooled = {**metrics(err, np.zeros_like(err)), **tail(err), "missed": sum(s["missed"] for s in sets)}
-    if all("extra" in s for s in sets):
+    if sets and all("extra" in s for s in sets):  # detector boxes
         pooled.update({k: sum(s[k] for s in sets) for k in EXTRA})
     return {
         "weights": str(weights),
