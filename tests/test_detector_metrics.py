@@ -190,6 +190,7 @@ def test_eval_reports_every_key_and_each_label_group(tmp_path: Path) -> None:
     r = run_eval(str(data), str(w), "test", 64, "torch", 1)
     for key in ("map50", "map50_95", "precision", "recall", "images", "ms_per_image", "map50_unflagged", "groups"):
         assert key in r
+    assert set(r["on_nothing"]) == {"0.25", "0.6"} and r["on_nothing"]["0.6"]["images"] <= 3
     flagged = sum(r["groups"].get(g, {}).get("boxes", 0) for g in ("occluded", "cut_off"))
     assert r["images"] == 3 and flagged == r["flagged_boxes"] > 0
     assert r["groups"]["clean"]["boxes"] <= r["boxes"] - flagged
@@ -205,3 +206,21 @@ def test_label_matches_greedy_by_score() -> None:
     got = label_matches([pred], [gt], conf=0.5)[0]
     assert got[0] == 1.0 and got[1] == 0.0  # the second label's box is under the confidence
     assert label_matches([pred], [gt], conf=0.05)[0].tolist() == [1.0, 1.0]
+
+
+def test_on_nothing_counts_confident_boxes_touching_no_label() -> None:
+    from services.detector.metrics import on_nothing
+
+    g = np.array([[0, 10, 10, 50, 50]], float)
+    p = np.array(
+        [
+            [12, 12, 50, 50, 0.9, 0],  # the UGV
+            [40, 40, 90, 90, 0.9, 0],  # overlaps it a little: a near miss, not a phantom
+            [200, 200, 260, 260, 0.7, 0],  # on nothing
+            [300, 300, 320, 320, 0.3, 0],  # on nothing, below 0.6
+        ]
+    )
+    empty = np.zeros((0, 5))
+    assert on_nothing([p, p], [g, empty], 0.6) == (1 + 3, 2)
+    assert on_nothing([p], [g], 0.25) == (2, 1)
+    assert on_nothing([p[:2]], [g], 0.25) == (0, 0)

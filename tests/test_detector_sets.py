@@ -35,6 +35,8 @@ def test_each_set_scored_as_eval_detector_and_compared(tmp_path: Path, capsys: p
     met = [s["meets"]["map50"] and s["meets"]["map50_95"] for s in report["sets"]]
     assert report["sets_meeting_all"] == sum(met)  # an untrained net meets neither target
     assert report["summary"]["map50"]["worst"] == min(s["map50"] for s in report["sets"])
+    assert report["sets"][0]["on_nothing"] == one["on_nothing"]
+    assert report["on_nothing"]["0.6"]["boxes"] == sum(s["on_nothing"]["0.6"]["boxes"] for s in report["sets"])
     assert (tmp_path / "out" / "sets.png").stat().st_size > 0
     old = tmp_path / "old.json"
     old.write_text(json.dumps(report))

@@ -23,7 +23,7 @@ from torch import nn
 from services.common.cli import unit_interval
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
-from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches, overlapping
+from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches, on_nothing, overlapping
 from services.detector.refine import DEFAULT_REFINE, RefineConfig
 from services.detector.split import DEFAULT_SPLIT, SplitConfig
 
@@ -56,6 +56,9 @@ def validate(
                 gts.append(np.c_[lab[:, 1], xy])
     return evaluate(preds, gts)
 
+
+# The detector service's default confidence and the heading tracker's new-track score (TrackerConfig.new_track).
+ON_NOTHING_CONF = (0.25, 0.6)
 
 Flags = dict[str, list[tuple[float, float, float, float, bool, bool]]]
 
@@ -167,6 +170,11 @@ def run_eval(
             "recall": round(float((ious > 0).mean()), 4),
             "iou_mean": round(float(ious[ious > 0].mean()), 4) if (ious > 0).any() else 0.0,
         }
+    # Boxes on no UGV at all at the service's confidence and at the one the heading tracker starts a track at:
+    # what a user sees as phantoms, which precision at the best-F1 confidence folds in with near misses.
+    extra["on_nothing"] = {
+        str(c): dict(zip(("boxes", "images"), on_nothing(preds, gts, c), strict=True)) for c in ON_NOTHING_CONF
+    }
     return {
         "map50": round(m.map50, 4),
         "map50_95": round(m.map50_95, 4),

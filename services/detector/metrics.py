@@ -176,3 +176,17 @@ def label_matches(preds: list[np.ndarray], gts: list[np.ndarray], conf: float) -
             got[which[d]] = box_iou(p[d], g[which[d], 1:5]).diagonal()
         out.append(got)
     return out
+
+
+def on_nothing(preds: list[np.ndarray], gts: list[np.ndarray], conf: float) -> tuple[int, int]:
+    """(detections scoring at least `conf` that overlap no label at all, images with one): false positives
+    proper, apart from duplicates and boxes that miss a UGV by too little, which mAP also charges."""
+    boxes = images = 0
+    for p, g in zip(preds, gts, strict=True):
+        p = p[p[:, 4] >= conf, :4]
+        if not len(p):
+            continue
+        stray = box_iou(p, g[:, 1:5]).max(axis=1) <= 0 if len(g) else np.ones(len(p), bool)
+        boxes += int(stray.sum())
+        images += int(stray.any())
+    return boxes, images

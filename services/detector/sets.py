@@ -22,7 +22,17 @@ from services.common.plots import save_figure
 from services.common.sets import compare_sets
 
 TARGETS = {"map50": 0.99, "map50_95": 0.85}  # issue #4 (the paper: 0.95 mAP@0.5)
-KEPT = ("images", "boxes", "map50", "map50_95", "precision", "recall", "map50_unflagged", "map50_95_unflagged")
+KEPT = (
+    "images",
+    "boxes",
+    "map50",
+    "map50_95",
+    "precision",
+    "recall",
+    "map50_unflagged",
+    "map50_95_unflagged",
+    "on_nothing",
+)
 
 
 def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
@@ -42,13 +52,17 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
         print(f"[{i}/{len(folders)}] {folder.name}: mAP@0.5 {entry['map50']:.4f} mAP@0.5:0.95 {entry['map50_95']:.4f} "
-              f"({entry['images']} images, {entry['boxes']} boxes) {'both met' if entry['all_met'] else 'missed'} "
+              f"({entry['images']} images, {entry['boxes']} boxes, {_phantoms(entry)}) {'both met' if entry['all_met'] else 'missed'} "
               f"in {time.monotonic() - t0:.0f} s", file=sys.stderr)  # fmt: skip
         weights = r["weights"]
     summary = {
         k: {"mean": round(sum(s[k] for s in sets) / len(sets), 4), "worst": min(s[k] for s in sets)}
         for k in TARGETS
         if sets
+    }
+    pooled = {  # boxes on nothing over every set, per confidence (eval detector's on_nothing)
+        c: {k: sum(s["on_nothing"][c][k] for s in sets) for k in ("boxes", "images")}
+        for c in (sets[0].get("on_nothing", {}) if sets else {})
     }
     return {
         "weights": weights,
@@ -58,7 +72,13 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
         "summary": summary,
         "sets_meeting_all": sum(s["all_met"] for s in sets),
         "sets_meeting": {k: sum(s["meets"][k] for s in sets) for k in TARGETS},
+        "on_nothing": pooled,
     }
+
+
+def _phantoms(entry: dict[str, Any]) -> str:
+    n = entry.get("on_nothing", {}).get("0.6")
+    return f"{n['boxes']} on nothing at >= 0.6" if n else "no on_nothing"
 
 
 def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
