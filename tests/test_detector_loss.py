@@ -79,3 +79,23 @@ def test_nearest_per_slot() -> None:
     slot = torch.tensor([3, 1, 3, 1, 2])
     dist = torch.tensor([0.5, 0.2, 0.1, 0.2, 0.9])
     assert sorted(nearest_per_slot(slot, dist).tolist()) == [1, 2, 4]
+
+
+def test_keep_slivers_keeps_a_box_the_crop_cuts_to_a_sliver() -> None:
+    import random
+
+    import numpy as np
+
+    from services.detector.data import random_affine
+
+    img = np.zeros((200, 200), np.uint8)
+    box = np.array([[80.0, 80.0, 120.0, 120.0]])  # 40 x 40, centred at 100, 100
+    flat = dict(degrees=0.0, translate=0.0, scale=0.0)
+    # The window's centre at (180, 100): a 100 px output keeps x 130-230, so the box ends 10 px short of it; at
+    # (165, 100) the window starts at x 115 and 5 of the box's 40 px stay: an eighth, a sliver.
+    for keep, expect in ((False, 0), (True, 1)):
+        cfg = AugmentConfig(keep_slivers=keep, **flat)
+        _, boxes, kept = random_affine(img, box, 100, cfg, random.Random(0), centre=(165.0, 100.0))
+        assert kept.sum() == expect and len(boxes) == expect
+    cfg = AugmentConfig(keep_slivers=True, **flat)
+    assert random_affine(img, box, 100, cfg, random.Random(0), centre=(180.0, 100.0))[2].sum() == 0

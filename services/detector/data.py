@@ -35,6 +35,10 @@ class AugmentConfig:
     flipud: float = 0.1  # the paper flips vertically too; kept rare since a forward camera sees ground below
     crop: int = 0  # > 0: train on crop x crop windows of the imgsz-scaled frames (cheaper steps, same scale)
     object_centred: float = 0.8  # with crop: probability that the window centres on (near) a random object
+    # A box that a crop, a mosaic tile or the affine cuts to under a fifth of its area is dropped, but the sliver
+    # stays in the image as background, while the sim labels every UGV with 20 visible pixels however much the
+    # frame border cuts it. True: keep every box still over 2 px a side, as the test labels are made.
+    keep_slivers: bool = False
 
 
 def list_split(root: str | Path, split: str) -> list[Path]:
@@ -127,7 +131,7 @@ def random_affine(
     new[:, [0, 2]] = new[:, [0, 2]].clip(0, size)
     new[:, [1, 3]] = new[:, [1, 3]].clip(0, size)
     gain = m[0, 0] ** 2 + m[0, 1] ** 2
-    keep = _box_candidates(boxes, new, math.sqrt(gain))
+    keep = _box_candidates(boxes, new, math.sqrt(gain), min_area=0.0 if aug.keep_slivers else 0.2)
     return out, new[keep].astype(np.float32), keep
 
 
@@ -293,7 +297,7 @@ class YoloDataset(Dataset[tuple[torch.Tensor, torch.Tensor]]):
         orig = boxes.copy()
         boxes = boxes.clip(0, 2 * s)
         # Drop boxes that the tile borders cut to slivers, so a half-hidden UGV is not a target.
-        keep = _box_candidates(orig, boxes, 1.0, min_area=0.25)
+        keep = _box_candidates(orig, boxes, 1.0, min_area=0.0 if self.aug.keep_slivers else 0.25)
         return canvas, np.concatenate(all_cls)[keep], boxes[keep]
 
 

@@ -67,6 +67,7 @@ class TrainConfig:
     crop: int = 0  # > 0: train on crop x crop windows (object-centred) of the imgsz-scaled frames
     init: str = ""  # start from these weights (a checkpoint), e.g. to fine-tune at a larger imgsz
     unique_assign: bool = False  # one target per anchor and cell (loss.py); no gain measured (model card)
+    keep_slivers: bool = False  # keep boxes that augmentation cuts to slivers (AugmentConfig.keep_slivers)
 
 
 def lr_factor(cfg: TrainConfig, progress: float) -> float:
@@ -112,7 +113,7 @@ class Trainer:
             "train",
             cfg.imgsz,
             augment=True,
-            aug=AugmentConfig(crop=cfg.crop),
+            aug=AugmentConfig(crop=cfg.crop, keep_slivers=cfg.keep_slivers),
             limit=cfg.limit or None,
             seed=cfg.seed,
             min_age_s=10.0 if cfg.grow else 0.0,
