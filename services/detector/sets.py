@@ -52,7 +52,7 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
         print(f"[{i}/{len(folders)}] {folder.name}: mAP@0.5 {entry['map50']:.4f} mAP@0.5:0.95 {entry['map50_95']:.4f} "
-              f"({entry['images']} images, {entry['boxes']} boxes, {_phantoms(entry)}) {'both met' if entry['all_met'] else 'missed'} "
+              f"({entry['images']} images, {entry['boxes']} boxes, {_phantoms(entry['on_nothing'])}) {'both met' if entry['all_met'] else 'missed'} "
               f"in {time.monotonic() - t0:.0f} s", file=sys.stderr)  # fmt: skip
         weights = r["weights"]
     summary = {
@@ -62,7 +62,7 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
     }
     pooled = {  # boxes on nothing over every set, per confidence (eval detector's on_nothing)
         c: {k: sum(s["on_nothing"][c][k] for s in sets) for k in ("boxes", "images")}
-        for c in (sets[0].get("on_nothing", {}) if sets else {})
+        for c in (sets[0]["on_nothing"] if sets else {})
     }
     return {
         "weights": weights,
@@ -76,9 +76,9 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _phantoms(entry: dict[str, Any]) -> str:
-    n = entry.get("on_nothing", {}).get("0.6")
-    return f"{n['boxes']} on nothing at >= 0.6" if n else "no on_nothing"
+def _phantoms(on_nothing: dict[str, dict[str, int]]) -> str:
+    top = max(on_nothing, key=float)  # the highest confidence counted: the boxes a user would act on
+    return f"{on_nothing[top]['boxes']} on nothing at >= {top}"
 
 
 def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
