@@ -39,12 +39,21 @@ def test_each_set_as_eval_heading_scores_it_and_pooled_from_the_rows(
     assert sets.main(argv) == 0
     report = json.loads(capsys.readouterr().out)
     assert [s["data"] for s in report["sets"]] == [str(a), str(b)]  # a set named twice is scored once
+    alone_groups = []
     for entry in report["sets"]:
         alone = evaluate(entry["data"], Predictor.load(weights), ["all"], "truth")["all"]
         for key in ("n", "missed", "mae_deg", "rmse_deg", "max_abs_deg", "over_deg"):
             assert entry[key] == pytest.approx(alone[key], abs=1e-6), key
         assert entry["all_met"] == all(entry[k] <= v for k, v in sets.TARGETS.items())
+        alone_groups.append(alone["groups"])
     pooled, parts = report["pooled"], report["sets"]
+    assert set(pooled["groups"]) == set(alone_groups[0]) and "plain" in pooled["groups"]
+    for name, g in pooled["groups"].items():  # each group pooled from the same rows eval heading groups
+        assert g["n"] == sum(a[name]["n"] for a in alone_groups), name
+        if g["n"]:
+            top = max(a[name]["max_abs_deg"] for a in alone_groups if a[name]["n"])
+            assert g["max_abs_deg"] == pytest.approx(top, abs=1e-5), name
+    assert 0 < pooled["groups"]["plain"]["n"] <= pooled["n"]
     assert pooled["n"] == sum(s["n"] for s in parts)
     assert pooled["max_abs_deg"] == pytest.approx(max(s["max_abs_deg"] for s in parts), abs=1e-5)
     mae = sum(s["mae_deg"] * s["n"] for s in parts) / pooled["n"]

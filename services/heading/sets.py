@@ -27,6 +27,7 @@ import numpy as np
 from services.common.plots import save_figure
 from services.common.sets import compare_sets
 from services.heading.eval import default_weights, evaluate, tail
+from services.heading.groups import GROUP_NAMES
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
 from services.sim.recipes import resolve_sets
@@ -41,9 +42,25 @@ def meets(entry: dict[str, Any]) -> dict[str, bool]:
     return {k: bool(entry[k] <= v) for k, v in TARGETS.items()}
 
 
-def read_errors(path: Path) -> np.ndarray:
+def read_rows(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A predictions CSV's errors, and the group flags (groups.py) it has columns for."""
     with path.open(newline="") as f:
-        return np.array([float(r["error_deg"]) for r in csv.DictReader(f)], float)
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        names = [n for n in reader.fieldnames or [] if n in GROUP_NAMES]
+    err = np.array([float(r["error_deg"]) for r in rows], float)
+    return err, {n: np.array([r[n] == "1" for r in rows], bool) for n in names}
+
+
+def pooled_groups(parts: list[tuple[np.ndarray, dict[str, np.ndarray]]]) -> dict[str, dict[str, Any]]:
+    """Each group's rows from every set that flags it, pooled: which kind of scene the pooled tail comes from."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in GROUP_NAMES:
+        picked = [err[flags[name]] for err, flags in parts if name in flags]
+        if picked:
+            e = np.concatenate(picked)
+            out[name] = {**metrics(e, np.zeros_like(e)), **tail(e)}
+    return out
 
 
 def score_sets(
@@ -57,7 +74,7 @@ def score_sets(
     second_pass: bool = True,
 ) -> dict[str, Any]:
     predictor: Predictor | Path = weights if weights.suffix == ".pt" else Predictor.load(weights)
-    sets, errors = [], []
+    sets, parts = [], []
     for i, folder in enumerate(folders, 1):
         t0 = time.monotonic()
         csv_path = out / f"{folder.name}.csv"
@@ -69,15 +86,19 @@ def score_sets(
         entry["meets"] = meets(entry)
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
-        errors.append(read_errors(csv_path))
+        parts.append(read_rows(csv_path))
         print(f"[{i}/{len(folders)}] {folder.name}: MAE {entry['mae_deg']:.4f} RMSE {entry['rmse_deg']:.4f} "
               f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed{_extra(entry)}) "
               f"{'all met' if entry['all_met'] else 'missed'} in {time.monotonic() - t0:.0f} s",
               file=sys.stderr)  # fmt: skip
-    err = np.concatenate(errors) if errors else np.zeros(0)
+    err = np.concatenate([e for e, _ in parts]) if parts else np.zeros(0)
     pooled = {**metrics(err, np.zeros_like(err)), **tail(err), "missed": sum(s["missed"] for s in sets)}
     if sets and all("extra" in s for s in sets):  # detector boxes
         pooled.update({k: sum(s[k] for s in sets) for k in EXTRA})
+    pooled["groups"] = pooled_groups(parts)
+    print("pooled rows past 0.5 deg by group: " + ", ".join(
+        f"{name} {g['over_deg']['0.5']} of {g['n']} (max {g['max_abs_deg']:.3f})" for name, g in pooled["groups"].items()
+    ), file=sys.stderr)  # fmt: skip
     return {
         "weights": str(weights),
         "boxes": boxes,
