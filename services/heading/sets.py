@@ -4,7 +4,8 @@ The targets hold per hidden set, so a model is judged by how many sets meet all 
 move less between training seeds than one set's max: the rows past 0.5 deg pooled over many sets, then the
 pooled RMSE. Every set is scored as `eval heading --split all` scores it (its JSON figures are the same), its
 rows are written to OUT/NAME.csv (what `eval heading --predictions` writes, so models can be averaged row by row
-later) and the pooled figures are computed from those rows. `--data` takes folders, recipe names and @tags of
+later) and the pooled figures are computed from those rows, also per kind of row (`pooled.groups`: overlap,
+hidden, border, plain; groups.py), which names the scenes the tail comes from. `--data` takes folders, recipe names and @tags of
 `services/sim/recipes.toml`; a set not made yet is named with the command that makes it. OUT/sets.png draws
 each set's MAE, RMSE and max beside the targets. `--against OLD.json` (an earlier report, e.g. another model's or
 the other `--second-pass` setting's) sets each figure beside the old one, per set by folder name and pooled, in
