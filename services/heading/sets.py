@@ -1,15 +1,15 @@
 """`uavugv eval heading-sets`: one heading model on many sets at once, each against #5's targets, and pooled.
 
 The targets hold per hidden set, so a model is judged by how many sets meet all three, and chosen by counts that
-move less between training seeds than one set's max: the rows past 0.5 deg pooled over many sets, then the
-pooled RMSE. Every set is scored as `eval heading --split all` scores it (its JSON figures are the same), its
-rows are written to OUT/NAME.csv (what `eval heading --predictions` writes, so models can be averaged row by row
-later) and the pooled figures are computed from those rows, also per kind of row (`pooled.groups`: overlap,
-hidden, border, plain; groups.py), which names the scenes the tail comes from. `--data` takes folders, recipe names and @tags of
-`services/sim/recipes.toml`; a set not made yet is named with the command that makes it. OUT/sets.png draws
-each set's MAE, RMSE and max beside the targets. `--against OLD.json` (an earlier report, e.g. another model's or
-the other `--second-pass` setting's) sets each figure beside the old one, per set by folder name and pooled, in
-the JSON and on the figure (black ticks), so a change is read off one run rather than two tables.
+move less between training seeds than one set's max: the rows past 0.5 deg pooled over many sets, then the pooled
+RMSE. Every set is scored as `eval heading --split all` scores it (its JSON figures are the same), its rows are
+written to OUT/NAME.csv (what `eval heading --predictions` writes, so models can be averaged row by row later) and
+the pooled figures are computed from those rows, also per kind of row (`pooled.groups`: overlap, hidden, border,
+plain; groups.py), which names the scenes the tail comes from. `--data` takes folders, recipe names and @tags of
+`services/sim/recipes.toml`; a set not made yet is named with the command that makes it. OUT/sets.png draws each
+set's MAE, RMSE and max beside the targets. `--against OLD.json` (an earlier report, e.g. another model's or the
+other `--second-pass` setting's) sets each figure beside the old one, per set by folder name and pooled, in the
+JSON and on the figure (black ticks), so a change is read off one run rather than two tables.
 """
 
 from __future__ import annotations
@@ -97,9 +97,10 @@ def score_sets(
     if sets and all("extra" in s for s in sets):  # detector boxes
         pooled.update({k: sum(s[k] for s in sets) for k in EXTRA})
     pooled["groups"] = pooled_groups(parts)
-    print("pooled rows past 0.5 deg by group: " + ", ".join(
-        f"{name} {g['over_deg']['0.5']} of {g['n']} (max {g['max_abs_deg']:.3f})" for name, g in pooled["groups"].items()
-    ), file=sys.stderr)  # fmt: skip
+    if pooled["groups"]:
+        print("pooled rows past 0.5 deg by group: " + ", ".join(
+            f"{name} {g['over_deg']['0.5']} of {g['n']} (max {g['max_abs_deg']:.3f})" for name, g in pooled["groups"].items()
+        ), file=sys.stderr)  # fmt: skip
     return {
         "weights": str(weights),
         "boxes": boxes,
