@@ -147,6 +147,10 @@ def tail(err: np.ndarray) -> dict[str, Any]:
     }
 
 
+# The predictions CSV's fixed columns; the row groups' flags (groups.row_groups) follow them.
+PREDICTION_COLUMNS = ("split", "row", "image", "frame", "true_deg", "pred_deg", "error_deg", "x1", "y1", "x2", "y2")
+
+
 def write_predictions(
     path: Path, rows: Rows, xyxy: np.ndarray, groups: dict[str, np.ndarray], scored: list[tuple[str, Any, Any]]
 ) -> Path:
@@ -157,9 +161,7 @@ def write_predictions(
     names = list(groups)
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(
-            ["split", "row", "image", "frame", "true_deg", "pred_deg", "error_deg", "x1", "y1", "x2", "y2", *names]
-        )
+        w.writerow([*PREDICTION_COLUMNS, *names])
         for split, keep, pred in scored:
             for k, i in enumerate(np.flatnonzero(keep)):
                 true = float(rows.heading_deg[i])

@@ -19,7 +19,6 @@ from services.heading.crop import HARD_VISIBLE
 from services.heading.dataset import Rows, image_groups
 
 OVERLAP_IOU = 0.1
-GROUP_NAMES = ("overlap", "hidden", "border", "plain")  # row_groups' keys, in its order
 BORDER_PX = 3.0  # near the border, not cut off by it (dataset.BORDER_PX)
 
 

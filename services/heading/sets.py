@@ -27,8 +27,7 @@ import numpy as np
 
 from services.common.plots import save_figure
 from services.common.sets import compare_sets
-from services.heading.eval import default_weights, evaluate, tail
-from services.heading.groups import GROUP_NAMES
+from services.heading.eval import PREDICTION_COLUMNS, default_weights, evaluate, tail
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
 from services.sim.recipes import resolve_sets
@@ -44,24 +43,24 @@ def meets(entry: dict[str, Any]) -> dict[str, bool]:
 
 
 def read_rows(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """A predictions CSV's errors, and the group flags (groups.py) it has columns for."""
+    """A predictions CSV's errors, and the group flags (groups.py) written after its fixed columns."""
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         rows = list(reader)
-        names = [n for n in reader.fieldnames or [] if n in GROUP_NAMES]
+        names = list(reader.fieldnames or [])[len(PREDICTION_COLUMNS) :]
     err = np.array([float(r["error_deg"]) for r in rows], float)
     return err, {n: np.array([r[n] == "1" for r in rows], bool) for n in names}
 
 
+def figures(err: np.ndarray) -> dict[str, Any]:
+    """Table II's figures and the tail counts of a set of errors (the truth is the zero they are measured from)."""
+    return {**metrics(err, np.zeros_like(err)), **tail(err)}
+
+
 def pooled_groups(parts: list[tuple[np.ndarray, dict[str, np.ndarray]]]) -> dict[str, dict[str, Any]]:
     """Each group's rows from every set that flags it, pooled: which kind of scene the pooled tail comes from."""
-    out: dict[str, dict[str, Any]] = {}
-    for name in GROUP_NAMES:
-        picked = [err[flags[name]] for err, flags in parts if name in flags]
-        if picked:
-            e = np.concatenate(picked)
-            out[name] = {**metrics(e, np.zeros_like(e)), **tail(e)}
-    return out
+    names = list(dict.fromkeys(n for _, flags in parts for n in flags))  # first seen first: row_groups' order
+    return {n: figures(np.concatenate([err[flags[n]] for err, flags in parts if n in flags])) for n in names}
 
 
 def score_sets(
@@ -93,7 +92,7 @@ def score_sets(
               f"{'all met' if entry['all_met'] else 'missed'} in {time.monotonic() - t0:.0f} s",
               file=sys.stderr)  # fmt: skip
     err = np.concatenate([e for e, _ in parts]) if parts else np.zeros(0)
-    pooled = {**metrics(err, np.zeros_like(err)), **tail(err), "missed": sum(s["missed"] for s in sets)}
+    pooled = {**figures(err), "missed": sum(s["missed"] for s in sets)}
     if sets and all("extra" in s for s in sets):  # detector boxes
         pooled.update({k: sum(s[k] for s in sets) for k in EXTRA})
     pooled["groups"] = pooled_groups(parts)
