@@ -244,3 +244,40 @@ def test_crop_training_takes_several_datasets(tmp_path: Path, monkeypatch: pytes
     assert report["val"]["n"] + report["test"]["n"] == sum(int((p.clean & (p.split != "train")).sum()) for p in parts)
     with pytest.raises(SystemExit, match="--boxes"):
         crop.main(["--data", str(dirs[0]), "--out", str(tmp_path / "bad"), "--boxes", "truth,gt"])
+
+
+def test_crop_training_adds_more_detectors_boxes_as_train_rows(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    from services.heading import crop, train
+    from services.heading.baseline import Camera
+    from services.heading.dataset import load_rows
+
+    monkeypatch.setattr(crop, "CACHE", tmp_path / "cache")
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "d", generate(24, 12, cam), cam, 60.0, images=True)
+    other = tmp_path / "other.onnx"
+    other.write_bytes(b"weights")
+    asked: list[str | None] = []
+
+    def fake_detector(rows, data_dir, source, weights, second_pass=True):  # boxes 4 px right, one UGV missed
+        if source == "truth":
+            return rows.xyxy, np.ones(len(rows), bool)
+        asked.append(weights)
+        found = np.ones(len(rows), bool)
+        found[0] = False
+        return rows.xyxy + np.array([4.0, 0.0, 4.0, 0.0]), found
+
+    monkeypatch.setattr(train, "boxes_for", fake_detector)
+    base = ["--data", str(data), "--boxes", "truth,detector", "--features", "geo", "--epochs", "1", "--width", "8"]
+    assert crop.main(base + ["--out", str(tmp_path / "one")]) == 0
+    assert crop.main(base + ["--out", str(tmp_path / "two"), "--more-detectors", str(other)]) == 0
+    one, two = (json.loads((tmp_path / r / "train.json").read_text()) for r in ("one", "two"))
+    rows = load_rows(data)
+    in_train = rows.clean & (rows.split == "train")
+    # the other detector's matched boxes are extra train rows; what is reported is unchanged
+    assert two["train_rows"] - one["train_rows"] == int(in_train[1:].sum())
+    assert asked == [None, None, str(other)] and two["more_detectors"] == [str(other)]
+    assert two["val"]["n"] == one["val"]["n"] and two["test"]["n"] == one["test"]["n"]
+    with pytest.raises(SystemExit, match="--more-detectors"):
+        crop.main(base + ["--out", str(tmp_path / "bad"), "--more-detectors", str(tmp_path / "none.onnx")])

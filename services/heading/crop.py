@@ -404,6 +404,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shrink", type=float, default=0.0, help="share of jittered boxes cut short on one side (jitter)")
     p.add_argument("--refiner", default=None, help="a box refiner (refiner.py) the detector boxes go through first")
     p.add_argument(
+        "--more-detectors",
+        default="",
+        help="comma-separated detector weights whose matched boxes are added as train-only rows (see below)",
+    )
+    p.add_argument(
         "--aux-weight",
         type=float,
         default=0.0,
@@ -415,6 +420,10 @@ def main(argv: list[str] | None = None) -> int:
     sources = [b for b in (args.boxes or "truth").split(",") if b]
     if not sources or any(b not in ("truth", "detector") for b in sources):
         raise SystemExit(f"--boxes {args.boxes}: truth, detector, or both comma-separated")
+    more = [w for w in args.more_detectors.split(",") if w]
+    missing = [w for w in more if not Path(w).exists()]
+    if missing:
+        raise SystemExit(f"--more-detectors: no such file {missing[0]}")
     parts, boxes, ok, images, tags = [], [], [], [], []
 
     def add(part: Rows, d: str, xyxy_d: np.ndarray, ok_d: np.ndarray, tag: str) -> None:
@@ -460,6 +469,14 @@ def main(argv: list[str] | None = None) -> int:
             idx, union = merged(part)
             add(part.take(idx), d, union, np.ones(len(idx), bool), "merged")
             log.info("%s: %d merged-pair rows", d, len(idx))
+        # A detector change moves the boxes of partly hidden and overlapping UGVs most, and a model trained on one
+        # detector's boxes learns that detector's errors there: other detectors' boxes teach it more of them.
+        for w in more:
+            xyxy_m, ok_m = boxes_for(part, d, "detector", w, args.second_pass)
+            if refiner is not None:
+                xyxy_m = xyxy_m.copy()
+                xyxy_m[ok_m] = refiner.refine_rows(part.take(ok_m), d, xyxy_m[ok_m])
+            add(part, d, xyxy_m, ok_m, "more-detector")
     rows, xyxy, matched, crops = concat(parts), np.concatenate(boxes), np.concatenate(ok), np.concatenate(images)
     tag = np.concatenate(tags)
     cam = camera if args.features in NEEDS_CAMERA else None
@@ -499,6 +516,7 @@ def main(argv: list[str] | None = None) -> int:
         "size": args.size,
         "shrink": args.shrink,
         "refiner": args.refiner,
+        "more_detectors": more,
     }
     for source in sources:
         for split in ("val", "test"):
