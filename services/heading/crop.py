@@ -406,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--more-detectors",
         default="",
-        help="comma-separated detector weights whose matched boxes are added as train-only rows (see below)",
+        help="comma-separated detector weights whose matched boxes are added as train-only rows, like --jitter's",
     )
     p.add_argument(
         "--aux-weight",
@@ -434,6 +434,14 @@ def main(argv: list[str] | None = None) -> int:
         images.append(crops_for(part, d, xyxy_d, args.size, CACHE, args.edge, args.pad))
         tags.append(np.full(len(part), tag))
 
+    def refined(part: Rows, d: str, xyxy_d: np.ndarray, ok_d: np.ndarray) -> np.ndarray:
+        """Detector boxes through the box refiner, when there is one (matched rows only)."""
+        if refiner is None:
+            return xyxy_d
+        out = xyxy_d.copy()
+        out[ok_d] = refiner.refine_rows(part.take(ok_d), d, xyxy_d[ok_d])
+        return out
+
     camera = None
     refiner = None
     if args.refiner:
@@ -451,9 +459,8 @@ def main(argv: list[str] | None = None) -> int:
         # will see in service, the true box keeps rows the detector missed.
         for source in sources:
             xyxy_d, ok_d = boxes_for(part, d, source, args.detector_weights, args.second_pass)
-            if refiner is not None and source == "detector":  # the boxes the service will read, refined
-                xyxy_d = xyxy_d.copy()
-                xyxy_d[ok_d] = refiner.refine_rows(part.take(ok_d), d, xyxy_d[ok_d])
+            if source == "detector":  # the boxes the service will read, refined
+                xyxy_d = refined(part, d, xyxy_d, ok_d)
             # (the val/test report below reads these refined boxes too: as the service would)
             add(part, d, xyxy_d, ok_d, source)
         rng = np.random.default_rng([args.seed, len(parts)])  # the same copies for the same seed and folders
@@ -473,10 +480,7 @@ def main(argv: list[str] | None = None) -> int:
         # detector's boxes learns that detector's errors there: other detectors' boxes teach it more of them.
         for w in more:
             xyxy_m, ok_m = boxes_for(part, d, "detector", w, args.second_pass)
-            if refiner is not None:
-                xyxy_m = xyxy_m.copy()
-                xyxy_m[ok_m] = refiner.refine_rows(part.take(ok_m), d, xyxy_m[ok_m])
-            add(part, d, xyxy_m, ok_m, "more-detector")
+            add(part, d, refined(part, d, xyxy_m, ok_m), ok_m, "more-detector")
     rows, xyxy, matched, crops = concat(parts), np.concatenate(boxes), np.concatenate(ok), np.concatenate(images)
     tag = np.concatenate(tags)
     cam = camera if args.features in NEEDS_CAMERA else None
