@@ -64,6 +64,34 @@ def test_each_set_as_eval_heading_scores_it_and_pooled_from_the_rows(
     assert (tmp_path / "a.csv").exists() and Path(report["plot"]).stat().st_size > 5000
 
 
+def test_episodes_past_the_max_target_are_counted_once(
+    two_sets: tuple[Path, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import csv
+    import shutil
+
+    a, _, weights = two_sets
+    staged = tmp_path / "staged"  # set a with the sim's episode column: frames 0-3 one scene, 4-7 the next, ...
+    shutil.copytree(a, staged)
+    with (a / "frames.csv").open(newline="") as f:
+        records = list(csv.DictReader(f))
+    with (staged / "frames.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[*records[0], "episode"])
+        w.writeheader()
+        w.writerows({**r, "episode": int(r["frame"]) // 4} for r in records)
+    argv = ["--data", f"{a},{staged}", "--weights", str(weights), "--boxes", "truth", "--out", str(tmp_path / "o")]
+    assert sets.main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    plain, entry = report["sets"]
+    assert "episodes_over_0.5" not in report["pooled"]  # pooled only when every set has episodes
+    assert plain["episodes_over_0.5"] is None  # no episodes in the set
+    with (tmp_path / "o" / "staged.csv").open(newline="") as f:
+        frames = {int(r["frame"]) for r in csv.DictReader(f) if abs(float(r["error_deg"])) > 0.5}
+    scenes = len({f // 4 for f in frames})
+    assert entry["over_deg"]["0.5"] > scenes > 0  # the tiny model errs in several frames of a scene
+    assert entry["episodes_over_0.5"] == scenes
+
+
 def test_unknown_or_unmade_sets_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert sets.main(["--data", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
     assert "no frames.csv there" in capsys.readouterr().err

@@ -134,6 +134,40 @@ def test_ugv_pairs_option_drives_ugvs_in_formation() -> None:
         build_config(parser().parse_args(["--out", "x", "--frames", "1", "--ugv-pairs", "1.5"]))
 
 
+def test_obstacle_screens_option_sets_obstacles_on_the_line_of_sight() -> None:
+    import numpy as np
+
+    from services.sim.dataset import build_config, parser
+    from services.sim.scene import sample_obstacles, view_distances, view_origin
+
+    base = ["--out", "x", "--frames", "1", "--obstacles", "4"]
+    plain, screened = (build_config(parser().parse_args(base + extra)) for extra in ([], ["--obstacle-screens", "1"]))
+    assert screened.obstacle_screen_share == 1.0
+    uav, ugvs = (0.0, 0.0, 1.5, 0.0), [(5.0, 1.0), (7.0, -2.0)]
+    ox, oy, _ = view_origin(screened, uav)
+    lo = view_distances(screened, uav[2], 20.0)[0]
+    off = build_config(parser().parse_args(base + ["--obstacle-screens", "0"]))
+    for seed in range(10):
+
+        def draw(cfg: WorldConfig, n: int, seed: int = seed) -> tuple[Any, ...]:
+            return sample_obstacles(cfg, np.random.default_rng(seed), uav, 20.0, n, list(ugvs))
+
+        assert draw(off, 4) == draw(plain, 4)  # share 0 draws the original scenes
+        assert len(draw(screened, 4)) == 4  # where no screen fits (1.4 m apart) the obstacle goes anywhere in view
+        for ob in draw(screened, 1):  # in front of one UGV: 1.2-2.2 m nearer, up to 0.5 m aside, past the near edge
+
+            def screens(u: tuple[float, float], ob: Any = ob) -> bool:
+                bearing = math.atan2(u[1] - oy, u[0] - ox)
+                along = (ob.x - ox) * math.cos(bearing) + (ob.y - oy) * math.sin(bearing)
+                aside = -(ob.x - ox) * math.sin(bearing) + (ob.y - oy) * math.cos(bearing)
+                nearer = math.hypot(u[0] - ox, u[1] - oy) - along
+                return 1.2 - 1e-9 <= nearer <= 2.2 + 1e-9 and abs(aside) <= 0.5 + 1e-9 and along >= lo
+
+            assert any(screens(u) for u in ugvs)
+    with pytest.raises(SystemExit, match="obstacle-screens"):
+        build_config(parser().parse_args(base + ["--obstacle-screens", "-0.1"]))
+
+
 def test_contact_sheet(one_worker: Path) -> None:
     from services.sim.show import contact_sheet
 

@@ -2,10 +2,11 @@
 
 The targets hold per hidden set, so a model is judged by how many sets meet all three, and chosen by counts that
 move less between training seeds than one set's max: the rows past 0.5 deg pooled over many sets, then the pooled
-RMSE. Every set is scored as `eval heading --split all` scores it (its JSON figures are the same), its rows are
-written to OUT/NAME.csv (what `eval heading --predictions` writes, so models can be averaged row by row later) and
-the pooled figures are computed from those rows, also per kind of row (`pooled.groups`: overlap, hidden, border,
-plain; groups.py), which names the scenes the tail comes from. `--data` takes folders, recipe names and @tags of
+RMSE (`episodes_over_0.5`, per set and pooled, counts the scenes those rows come from). Every set is scored as
+`eval heading --split all` scores it (its JSON figures are the same), its rows are written to OUT/NAME.csv (what
+`eval heading --predictions` writes, so models can be averaged row by row later) and the pooled figures are
+computed from those rows, also per kind of row (`pooled.groups`: overlap, hidden, border, plain; groups.py),
+which names the scenes the tail comes from. `--data` takes folders, recipe names and @tags of
 `services/sim/recipes.toml`; a set not made yet is named with the command that makes it. OUT/sets.png draws each
 set's MAE, RMSE and max beside the targets. `--against OLD.json` (an earlier report, e.g. another model's or the
 other `--second-pass` setting's) sets each figure beside the old one, per set by folder name and pooled, in the
@@ -44,12 +45,30 @@ def meets(entry: dict[str, Any]) -> dict[str, bool]:
 
 def read_rows(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A predictions CSV's errors, and the group flags (groups.py) written after its fixed columns."""
+    err, _, flags = _read(path)
+    return err, flags
+
+
+def _read(path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         rows = list(reader)
         names = list(reader.fieldnames or [])[len(PREDICTION_COLUMNS) :]
     err = np.array([float(r["error_deg"]) for r in rows], float)
-    return err, {n: np.array([r[n] == "1" for r in rows], bool) for n in names}
+    index = np.array([int(r["row"]) for r in rows], int)
+    return err, index, {n: np.array([r[n] == "1" for r in rows], bool) for n in names}
+
+
+def episodes_over(folder: Path, csv_path: Path, limit: float = TARGETS["max_abs_deg"]) -> int | None:
+    """How many of the set's driving episodes (the sim's 20-frame scenes) hold a row past `limit`, from the rows
+    eval wrote (`row` is the frames.csv record). A scene that stands still puts the same error in every frame, so
+    the row count weighs it up to 20 times; this count weighs each once. None for a set without episodes."""
+    with (folder / "frames.csv").open(newline="") as f:
+        episode = [r.get("episode") for r in csv.DictReader(f)]
+    if not episode or episode[0] is None:
+        return None
+    err, index, _ = _read(csv_path)
+    return len({episode[i] for i in index[np.abs(err) > limit]})
 
 
 def figures(err: np.ndarray) -> dict[str, Any]:
@@ -83,16 +102,19 @@ def score_sets(
         entry = {"data": str(folder), **{k: report["all"][k] for k in FIGURES}}
         if "extra" in report["all"]:  # detector boxes only
             entry.update({k: report["all"][k] for k in EXTRA})
+        entry["episodes_over_0.5"] = episodes_over(folder, csv_path)
         entry["meets"] = meets(entry)
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
         parts.append(read_rows(csv_path))
         print(f"[{i}/{len(folders)}] {folder.name}: MAE {entry['mae_deg']:.4f} RMSE {entry['rmse_deg']:.4f} "
-              f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed{_extra(entry)}) "
+              f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed{_extra(entry)}{_episodes(entry)}) "
               f"{'all met' if entry['all_met'] else 'missed'} in {time.monotonic() - t0:.0f} s",
               file=sys.stderr)  # fmt: skip
     err = np.concatenate([e for e, _ in parts]) if parts else np.zeros(0)
     pooled = {**figures(err), "missed": sum(s["missed"] for s in sets)}
+    if sets and all(s["episodes_over_0.5"] is not None for s in sets):
+        pooled["episodes_over_0.5"] = sum(s["episodes_over_0.5"] for s in sets)
     if sets and all("extra" in s for s in sets):  # detector boxes
         pooled.update({k: sum(s[k] for s in sets) for k in EXTRA})
     pooled["groups"] = pooled_groups(parts)
@@ -117,6 +139,11 @@ def _extra(entry: dict[str, Any]) -> str:
     return f", {entry['extra']} extra ({entry['extra_on_nothing']} on nothing)" if "extra" in entry else ""
 
 
+def _episodes(entry: dict[str, Any]) -> str:
+    n = entry["episodes_over_0.5"]
+    return "" if n is None else f", past 0.5 deg in {entry['over_deg']['0.5']} rows of {n} episodes"
+
+
 COMPARED = ("mae_deg", "rmse_deg", "max_abs_deg")
 
 
@@ -124,13 +151,18 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
     """Each figure now and in `old`, for the sets both reports hold (matched by folder name) and pooled."""
 
     def pick(entry: dict[str, Any]) -> dict[str, Any]:
-        return {**{k: entry[k] for k in COMPARED}, "over_0.5": entry["over_deg"]["0.5"]}
+        out = {**{k: entry[k] for k in COMPARED}, "over_0.5": entry["over_deg"]["0.5"]}
+        return {**out, "episodes_over_0.5": entry.get("episodes_over_0.5")}  # None in reports from before it
 
     matched, same = compare_sets(report["sets"], old.get("sets", []), pick)
     out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), **matched}
     if "pooled" in old and same:  # pooled only over the same sets
         out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
     return out
+
+
+def _g(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4g}"
 
 
 def _pass(second_pass: bool | None) -> str:
@@ -196,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     if old is not None:
         report["against"] = against(report, old)
         for name, c in report["against"]["sets"].items():
-            print(f"{name}: " + ", ".join(f"{k} {c['before'][k]:.4g} -> {c['now'][k]:.4g}" for k in c["now"]),
+            print(f"{name}: " + ", ".join(f"{k} {_g(c['before'][k])} -> {_g(c['now'][k])}" for k in c["now"]),
                   file=sys.stderr)  # fmt: skip
     report["plot"] = str(draw(report, out / "sets.png"))
     print(json.dumps(report))

@@ -46,6 +46,9 @@ class WorldConfig(msgspec.Struct, frozen=True, kw_only=True):
     # along the line of sight: two UGVs that overlap in C1 for a whole episode, the scenes where the detector
     # draws one box round both (scene.sample_ugvs). 0 draws exactly the original scenes (old seeds replay).
     ugv_pair_share: float = 0.0
+    # Share of obstacles placed in front of a UGV on C1's line of sight (scene._screen) instead of anywhere in
+    # view: partly hidden UGVs, rare otherwise. 0 draws exactly the original scenes (old seeds replay).
+    obstacle_screen_share: float = 0.0
     # Seconds of every UGV's path that obstacles keep clear of (0: only their start points). UGVs are kinematic
     # and would drive straight through an obstacle in their way, carrying a landing UAV into it; real ones stop
     # or steer round. The closed-loop eval sets its trial length here.

@@ -65,6 +65,10 @@ def build_config(a: argparse.Namespace) -> WorldConfig:
         if not 0.0 <= a.ugv_pairs <= 1.0:
             raise SystemExit(f"--ugv-pairs {a.ugv_pairs}: want a share between 0 and 1")
         over["ugv_pair_share"] = a.ugv_pairs
+    if a.obstacle_screens is not None:
+        if not 0.0 <= a.obstacle_screens <= 1.0:
+            raise SystemExit(f"--obstacle-screens {a.obstacle_screens}: want a share between 0 and 1")
+        over["obstacle_screen_share"] = a.obstacle_screens
     if a.uav_pose:
         over["uav_pose"] = a.uav_pose
     if a.pitch_range:
@@ -259,6 +263,13 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SHARE",
         help="share of UGVs (after the first) that drive in formation with another, one behind the other (0)",
+    )
+    p.add_argument(
+        "--obstacle-screens",
+        type=float,
+        default=None,
+        metavar="SHARE",
+        help="share of obstacles placed in front of a UGV on the camera's line of sight, hiding part of it (0)",
     )
     p.add_argument(
         "--amodal",

@@ -106,6 +106,32 @@ def _clear_of(ob: Obstacle, paths: list[np.ndarray]) -> bool:
     return all(float(np.min(np.hypot(p[:, 0] - ob.x, p[:, 1] - ob.y))) >= gap for p in paths)
 
 
+def _screen(
+    rng: np.random.Generator,
+    origin: tuple[float, float],
+    lo: float,
+    ugvs: list[tuple[float, float]],
+    placed: list[Obstacle],
+    paths: list[np.ndarray] | None,
+) -> Obstacle | None:
+    """An obstacle on the camera's line of sight to one UGV's start, 1.2-2.2 m nearer than it and up to 0.5 m to
+    either side, so it hides part of that UGV for some of the episode: the partly hidden views the heading model
+    reads worst, which free placement makes rarely. None when 30 tries find no place."""
+    ox, oy = origin
+    for _try in range(30):
+        ux, uy = ugvs[int(rng.integers(len(ugvs)))]
+        bearing, dist = math.atan2(uy - oy, ux - ox), math.hypot(ux - ox, uy - oy)
+        d, side = dist - float(rng.uniform(1.2, 2.2)), float(rng.uniform(-0.5, 0.5))
+        x = ox + d * math.cos(bearing) - side * math.sin(bearing)
+        y = oy + d * math.sin(bearing) + side * math.cos(bearing)
+        if d < lo or not _far_enough(x, y, ugvs, 1.2) or not _far_enough(x, y, [(o.x, o.y) for o in placed], MIN_GAP_M):
+            continue
+        ob = _obstacle_at(rng, x, y)
+        if paths is None or _clear_of(ob, paths):
+            return ob
+    return None
+
+
 def sample_obstacles(
     cfg: WorldConfig,
     rng: np.random.Generator,
@@ -121,6 +147,11 @@ def sample_obstacles(
     lo, hi = view_distances(cfg, uav[2], pitch_deg)
     out: list[Obstacle] = []
     for _ in range(count):
+        if cfg.obstacle_screen_share > 0 and keep_clear and rng.random() < cfg.obstacle_screen_share:
+            screen = _screen(rng, (ox, oy), lo, keep_clear, out, paths)
+            if screen is not None:
+                out.append(screen)
+                continue
         placed: Obstacle | None = None
         for _try in range(30):
             d = float(rng.uniform(lo + 0.5, hi + 1.0))
