@@ -43,13 +43,9 @@ def meets(entry: dict[str, Any]) -> dict[str, bool]:
     return {k: bool(entry[k] <= v) for k, v in TARGETS.items()}
 
 
-def read_rows(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """A predictions CSV's errors, and the group flags (groups.py) written after its fixed columns."""
-    err, _, flags = _read(path)
-    return err, flags
-
-
-def _read(path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+def read_rows(path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """A predictions CSV's errors, its `row` column (the frames.csv record each came from), and the group flags
+    (groups.py) written after its fixed columns."""
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         rows = list(reader)
@@ -59,15 +55,16 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     return err, index, {n: np.array([r[n] == "1" for r in rows], bool) for n in names}
 
 
-def episodes_over(folder: Path, csv_path: Path, limit: float = TARGETS["max_abs_deg"]) -> int | None:
+def episodes_over(
+    folder: Path, err: np.ndarray, index: np.ndarray, limit: float = TARGETS["max_abs_deg"]
+) -> int | None:
     """How many of the set's driving episodes (the sim's 20-frame scenes) hold a row past `limit`, from the rows
-    eval wrote (`row` is the frames.csv record). A scene that stands still puts the same error in every frame, so
-    the row count weighs it up to 20 times; this count weighs each once. None for a set without episodes."""
+    eval wrote (`index`: their frames.csv records). A scene that stands still puts the same error in every frame,
+    so the row count weighs it up to 20 times; this count weighs each once. None for a set without episodes."""
     with (folder / "frames.csv").open(newline="") as f:
         episode = [r.get("episode") for r in csv.DictReader(f)]
     if not episode or episode[0] is None:
         return None
-    err, index, _ = _read(csv_path)
     return len({episode[i] for i in index[np.abs(err) > limit]})
 
 
@@ -102,11 +99,12 @@ def score_sets(
         entry = {"data": str(folder), **{k: report["all"][k] for k in FIGURES}}
         if "extra" in report["all"]:  # detector boxes only
             entry.update({k: report["all"][k] for k in EXTRA})
-        entry["episodes_over_0.5"] = episodes_over(folder, csv_path)
+        err, index, flags = read_rows(csv_path)  # once: episodes here, the pooled figures below
+        entry["episodes_over_0.5"] = episodes_over(folder, err, index)
         entry["meets"] = meets(entry)
         entry["all_met"] = all(entry["meets"].values())
         sets.append(entry)
-        parts.append(read_rows(csv_path))
+        parts.append((err, flags))
         print(f"[{i}/{len(folders)}] {folder.name}: MAE {entry['mae_deg']:.4f} RMSE {entry['rmse_deg']:.4f} "
               f"max {entry['max_abs_deg']:.3f} ({entry['n']} rows, {entry['missed']} missed{_extra(entry)}{_episodes(entry)}) "
               f"{'all met' if entry['all_met'] else 'missed'} in {time.monotonic() - t0:.0f} s",
