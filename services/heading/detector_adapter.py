@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
@@ -60,7 +61,10 @@ def detect_images(
         if k % 800 == 0:
             log.info("detector: %d/%d images", k, len(images))
     CACHE.mkdir(parents=True, exist_ok=True)
-    cache.write_text(json.dumps(out))
+    # written whole, then renamed, as the crop cache: two trainings started together never read a half-written file
+    tmp = cache.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(out))
+    os.replace(tmp, cache)
     return out
 
 
