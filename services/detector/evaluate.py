@@ -223,7 +223,9 @@ def main(argv: list[str]) -> int:
         help="split a box that spans two overlapping UGVs into the two it suppressed (split.py; default: on)",
     )
     p.add_argument("--iou", type=float, default=0.6, help="NMS IoU threshold (default 0.6, YOLOv5 val's)")
-    p.add_argument("--tta", action="store_true", help="the first pass on the frame and its mirror (detector card)")
+    p.add_argument(
+        "--tta", action="store_true", help="the first pass on the frame and its mirror (detector HISTORY.md)"
+    )
     p.add_argument("--merge-iou", type=unit_interval, default=0.0, help="merge-NMS at this IoU (0: off)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)

@@ -128,7 +128,7 @@ def merge_boxes(
 ) -> np.ndarray:
     """Each kept xyxy box as the score-weighted mean of the candidates of its class at IoU > min_iou with it.
     Why: NMS keeps the single highest-scoring candidate and throws away its neighbours, which are further
-    measurements of the same box; their mean is a tighter box (detector card, twenty-sixth session)."""
+    measurements of the same box; their mean is a tighter box (detector HISTORY.md, twenty-sixth session)."""
     w = (box_iou(kept, cand) > min_iou) * (kept_cls[:, None] == cls[None, :]) * score[None, :]
     total = w.sum(1, keepdims=True)
     return np.where(total > 0, (w @ cand) / np.maximum(total, 1e-12), kept)

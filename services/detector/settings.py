@@ -31,10 +31,10 @@ class DetectorSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # array operations per kept box.
     split_merged: bool = True
     # Merge-NMS: each kept box the score-weighted mean of the candidates overlapping it at IoU > merge_iou (0: off).
-    # Costs an IoU matrix per frame; buys box precision (mAP@0.5:0.95), not recall (detector card, 26th session).
+    # Costs an IoU matrix per frame; buys box precision (mAP@0.5:0.95), not recall (detector HISTORY.md, 26th session).
     merge_iou: Annotated[float, Meta(ge=0.0, lt=1.0)] = 0.0
     # The first pass also on the mirrored frame, both views' candidates in one NMS: more of the hidden and cut-off
-    # UGVs found, at twice the network time (detector card, twenty-sixth session).
+    # UGVs found, at twice the network time (detector HISTORY.md, twenty-sixth session).
     tta: bool = False
     fleet: bool = False  # take every vehicle's C1 frames (a ground station), newest per vehicle, batched
     max_batch: Annotated[int, Meta(ge=1, le=64)] = 8

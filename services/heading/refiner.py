@@ -6,7 +6,7 @@ the held-out close set of seed 30, v7 with ft7's boxes errs up to 1.70 deg, and 
 its eight rows whose box has IoU under 0.7 with the truth hold the whole tail (a box that stops at the pillar
 hiding part of the UGV, or runs on into a neighbour). The crop model cannot fix them: its crop (`crop.PAD`, 0.15
 of the box) ends where the box ends, and a wider crop at its 48 px costs it more resolution than the context
-gains (heading card, twentieth session). So the context goes to this separate stage: a 64 px crop with half the
+gains (heading HISTORY.md, twentieth session). So the context goes to this separate stage: a 64 px crop with half the
 box's size around it on every side, enough to show the wheel beyond the pillar and where the neighbour begins.
 
 It predicts the true box's four edges as offsets from the input box, in units of the input box's width and
