@@ -41,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "eval collision": ("services.collision.evaluate:eval_main", "collision accuracy/precision/recall/f1/auc"),
     "bench collision": ("services.collision.evaluate:bench_main", "collision inference ms per frame on CPU"),
+    "bench heading": ("services.heading.bench:main", "heading service ms per frame, model by model, on CPU"),
     "train landing": ("services.landing.train:main", "train the learned landing-pad model"),
     "eval landing": ("services.landing.evaluate:eval_main", "landing precision/recall/offset error"),
     "eval closed-loop": ("services.evaluate.closedloop:main", "randomised closed-loop trials in the sim (JSON)"),
