@@ -20,18 +20,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def two_models(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Path], np.ndarray, object]:
-    """Two tiny geo crop models trained on one rendered set with different seeds, saved as crop checkpoints."""
+    """Two tiny geo crop models trained on one rendered set with different seeds and widths (members may differ
+    in width: each keeps its own), saved as crop checkpoints."""
     tmp = tmp_path_factory.mktemp("ens")
     cam = Camera.from_fov(640, 640)
     data = write(tmp / "img", generate(40, 11, cam), cam, 60.0, images=True)
     rows = load_rows(data)
     crops = crop.crops_for(rows, data, rows.xyxy, cache_dir=None)
     paths = []
-    for seed in (0, 1):
-        model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "geo", cam, epochs=2, width=8, seed=seed)
+    for seed, width in ((0, 8), (1, 12)):
+        model = crop.train_crop(crops, rows.xyxy, rows.heading_deg, rows, "geo", cam, epochs=2, width=width, seed=seed)
         model.edge = "fill"
         (tmp / f"m{seed}").mkdir()
-        paths.append(crop.save_crop(model, tmp / f"m{seed}" / "heading_crop.pt", 8, {}))
+        paths.append(crop.save_crop(model, tmp / f"m{seed}" / "heading_crop.pt", width, {}))
     return paths, crops, rows
 
 

@@ -11,6 +11,8 @@ from typing import Any
 
 import torch
 
+from services.common.files import write_whole
+
 FORMAT = 1
 
 
@@ -32,9 +34,7 @@ def save_checkpoint(
         "train_config": train_config,
         "metrics": metrics,
     }
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)  # never leave a half-written checkpoint where a service would load it
+    write_whole(path, lambda tmp: torch.save(blob, tmp))  # a service may load it while it is written
     return path
 
 
