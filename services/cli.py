@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study heading-seeds": ("services.heading.study:main", "the paper's seed study: MaxAE/MAE/RMSE over N seeds"),
     "train heading-crop": ("services.heading.crop:main", "train the heading crop CNN (box crop + features) on images"),
     "train heading-refiner": ("services.heading.refiner:main", "train the box refiner run before the heading crop CNN"),
+    "train heading-pairs": ("services.heading.pairs_train:main", "train the splitter of boxes round two UGVs"),
     "build heading-ensemble": (
         "services.heading.ensemble:main",
         "average crop models as one (heading_crop.pt + .onnx)",

@@ -370,6 +370,15 @@ def test_detector_boxes_with_and_without_the_second_pass(tmp_path: Path, monkeyp
     for p, d in zip(images, plain, strict=True):  # off: exactly what the live service's detector gives
         np.testing.assert_allclose(np.asarray(first[p]).reshape(-1, 5), d[:, :5], atol=1e-4)
     assert set(both) == set(first)
+    # through a pair splitter: cached beside the detector's own boxes, which stay as they were
+    from services.heading import pairs
+
+    always = pairs.save_splitter(pairs.PairSplitter(pairs.build(8), width=8, threshold=0.0), tmp_path / "p.pt", {})
+    split = detector_adapter.detect_images(data, images, None, second_pass=False, pairs=str(always))
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 3
+    assert sum(len(first[p]) for p in images) > 0
+    assert [len(split[p]) for p in images] == [2 * len(first[p]) for p in images]
+    assert detector_adapter.detect_images(data, images, None, second_pass=False) == first
 
 
 def test_eval_defaults_to_what_the_service_runs() -> None:

@@ -281,3 +281,38 @@ def test_crop_training_adds_more_detectors_boxes_as_train_rows(tmp_path: Path, m
     assert two["val"]["n"] == one["val"]["n"] and two["test"]["n"] == one["test"]["n"]
     with pytest.raises(SystemExit, match="--more-detectors"):
         crop.main(base + ["--out", str(tmp_path / "bad"), "--more-detectors", str(tmp_path / "none.onnx")])
+
+
+def test_core_splits_a_box_round_two_ugvs_before_tracking(tmp_path: Path) -> None:
+    from services.heading import crop, pairs
+    from services.heading.baseline import Camera
+    from services.heading.dataset import load_rows
+    from services.heading.synth import render, ugv_corners, write
+
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "img", generate(20, 7, cam), cam, 60.0, images=True)
+    rows = load_rows(data)
+    model = crop.train_crop(crop.crops_for(rows, data, rows.xyxy, cache_dir=None), rows.xyxy, rows.heading_deg,
+                            rows, "geo", cam, epochs=1, width=8)  # fmt: skip
+    ckpt = crop.save_crop(model, tmp_path / "c.pt", 8, {})
+    always = pairs.save_splitter(pairs.PairSplitter(pairs.build(8), width=8, threshold=0.0), tmp_path / "p.pt", {})
+    base = dict(weights=str(small_model(tmp_path / "h.json")), crop_weights=str(ckpt), pairs_weights=str(always))
+    image = render(cam, ugv_corners(4.0, 0.8, 0.3), 0)
+    ys, xs = np.nonzero(image > 150)
+    b = [float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())]
+    on, off = (
+        HeadingCore.from_settings(HeadingSettings(**base)),
+        HeadingCore.from_settings(HeadingSettings(**base, pairs=False)),
+    )
+    for k in range(3):
+        got = on.update(detections(k, [b]), now_s=k * 0.033, image=image)
+        want = off.update(detections(k, [b]), now_s=k * 0.033, image=image)
+    assert on.pairs_split == 3 and off.pairs_split == 0 and off._pairs is None
+    assert len(got.targets) == 2 and len(want.targets) == 1  # each part its own track
+    on.update(detections(3, [b]), now_s=0.1, image=None)  # no frame: nothing to look at, nothing split
+    assert on.pairs_split == 3
+    # the offline tools take the same splitter from the same settings, and hold every frame (no crop model asked)
+    from services.heading.core import pairs_path
+
+    assert pairs_path(HeadingSettings(pairs_weights=str(always), crop=False), live=False) == always
+    assert pairs_path(HeadingSettings(pairs_weights=str(always), crop=False)) is None

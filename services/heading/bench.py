@@ -19,14 +19,16 @@ from typing import Any
 import numpy as np
 
 from schemas.messages import Box, Detections, Header
-from services.heading.core import SHIPPED, SHIPPED_CROP, HeadingCore
+from services.heading.core import SHIPPED, SHIPPED_CROP, SHIPPED_PAIRS, HeadingCore
 from services.heading.settings import HeadingSettings
 
 PAPER = SHIPPED.with_name("heading_paper.json")
 
 
 def models(crop_weights: list[str]) -> dict[str, HeadingSettings]:
-    """Label -> settings: the paper's ANN and the box model (no crops), then each crop checkpoint asked for."""
+    """Label -> settings: the paper's ANN and the box model (no crops), then each crop checkpoint asked for, alone
+    and (`crop+pairs:`, when a pair splitter ships) with the splitter in front of the tracker, as the service runs
+    it: the splitter's cost is the difference of the two `update` figures."""
     out = {
         "paper": HeadingSettings(weights=str(PAPER), crop=False),
         "box": HeadingSettings(weights=str(SHIPPED), crop=False),
@@ -34,7 +36,9 @@ def models(crop_weights: list[str]) -> dict[str, HeadingSettings]:
     for w in crop_weights:
         if not Path(w).exists():
             raise SystemExit(f"bench heading: no crop checkpoint at {w}")
-        out[f"crop:{w}"] = HeadingSettings(crop_weights=w)
+        out[f"crop:{w}"] = HeadingSettings(crop_weights=w, pairs=False)
+        if SHIPPED_PAIRS.exists():
+            out[f"crop+pairs:{w}"] = HeadingSettings(crop_weights=w)
     return out
 
 
@@ -83,7 +87,15 @@ def bench(crop_weights: list[str], n_boxes: int, frames: int, rounds: int) -> di
             a, w = run(core, image, boxes, 10 + r * frames, frames)
             ann[name] += a
             whole[name] += w
-    results = {k: {"ann": stats(ann[k]), "update": stats(whole[k]), "crop_frames": cores[k].crop_used} for k in cores}
+    results = {
+        k: {
+            "ann": stats(ann[k]),
+            "update": stats(whole[k]),
+            "crop_frames": cores[k].crop_used,
+            "pairs_split": cores[k].pairs_split,
+        }
+        for k in cores
+    }
     return {
         "frame": "640x640",
         "boxes": n_boxes,

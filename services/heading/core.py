@@ -27,6 +27,7 @@ from services.heading.tracker import Tracker, TrackerConfig
 
 SHIPPED = Path(__file__).resolve().parent / "weights" / "heading.json"
 SHIPPED_CROP = SHIPPED.with_name("heading_crop.pt")
+SHIPPED_PAIRS = SHIPPED.with_name("heading_pairs.pt")
 
 
 def crop_path(settings: HeadingSettings) -> Path | None:
@@ -36,6 +37,16 @@ def crop_path(settings: HeadingSettings) -> Path | None:
     if settings.crop_weights:
         return Path(settings.crop_weights)  # asked for by name: a missing file is an error when it loads
     return SHIPPED_CROP if SHIPPED_CROP.exists() else None
+
+
+def pairs_path(settings: HeadingSettings, live: bool = True) -> Path | None:
+    """The pair splitter these settings use, or None. `live`: the service's question, where the splitter needs
+    the frame and so runs only beside a crop model; the offline tools (`live` False) hold every frame."""
+    if not settings.pairs or (live and crop_path(settings) is None):
+        return None
+    if settings.pairs_weights:
+        return Path(settings.pairs_weights)
+    return SHIPPED_PAIRS if SHIPPED_PAIRS.exists() else None
 
 
 @dataclass
@@ -61,13 +72,17 @@ class HeadingCore:
     ann_ms_ema: float = 0.0
     crop_used: int = 0  # frames whose headings came from the crop model
     crop_fallback: int = 0  # frames with a crop model but no matching image: the box model instead
+    pairs_split: int = 0  # boxes round two UGVs split in two
     _crop: Any = None
     _crop_path: Path | None = None
+    _pairs: Any = None
+    _pairs_path: Path | None = None
     _crop_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         s = self.settings
         self._crop_path = crop_path(s)  # once: the shipped file's existence is not a per-frame question
+        self._pairs_path = pairs_path(s)
         self.tracker = Tracker(
             TrackerConfig(
                 high=s.track_high,
@@ -102,6 +117,8 @@ class HeadingCore:
         self.last_seq, self.last_stamp_ns = det.frame_seq, det.header.stamp_ns
         boxes = np.array([b.bbox_xyxy_px for b in det.boxes], float).reshape(-1, 4)
         scores = np.array([b.confidence for b in det.boxes], float)
+        if len(boxes) and image is not None and image.shape[:2] == (det.height, det.width):
+            boxes, scores = self._split_pairs(image, boxes, scores)
         tracks = self.tracker.update(boxes, scores)
         live = {t.track_id for t in self.tracker.tracks}
         self.filters = {k: f for k, f in self.filters.items() if k in live}
@@ -140,6 +157,17 @@ class HeadingCore:
         if self._crop is None and self._crop_path is not None:
             load = importlib.import_module("services.heading.crop").load_crop
             self._crop = load(self._crop_path, None, refiner=self.settings.refiner)
+        if self._pairs is None and self._pairs_path is not None:
+            self._pairs = importlib.import_module("services.heading.pairs").load_splitter(self._pairs_path)
+
+    def _split_pairs(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each box round two UGVs replaced by the two, so each gets its own track (pairs.py)."""
+        self.warm()
+        if self._pairs is None:
+            return boxes, scores
+        out = self._pairs.split(image, np.c_[boxes, scores])
+        self.pairs_split += len(out) - len(boxes)
+        return out[:, :4], out[:, 4]
 
     def _crop_model(self, width: int, height: int) -> Any:
         """The crop model (crop.py; ONNX Runtime, torch to load it), loaded on first use unless `warm` ran, with

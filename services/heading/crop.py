@@ -15,7 +15,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from services.common.cli import positive_int
+from services.common.files import write_whole
 from services.heading.baseline import Camera
 from services.heading.dataset import Rows, image_groups
 from services.heading.features import FEATURE_SETS, Normaliser, box_features
@@ -102,10 +102,7 @@ def crops_for(
         out[i] = crop_box(img, xyxy[i], size, edge, pad)
     if cache_dir is not None:
         cache_dir.mkdir(parents=True, exist_ok=True)
-        # written whole, then renamed: two trainings sharing the cache never read a half-written file
-        tmp = cache.with_name(f"{cache.stem}.{os.getpid()}.tmp.npy")
-        np.save(tmp, out)
-        os.replace(tmp, cache)
+        write_whole(cache, lambda tmp: np.save(tmp, out))  # two trainings may share the cache
     return out
 
 
@@ -569,7 +566,9 @@ def rebuild(record: dict[str, Any], features: str) -> tuple[Any, Normaliser]:
     return net, Normaliser.from_dict(record["normaliser"])
 
 
-def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
+def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE, output: str = "heading") -> Path:
+    """A two-input network (`img` (n, 1, size, size), `box` (n, n_box); the crop model's, the refiner's, the pair
+    splitter's) to ONNX, batch size free; `output`: its output's name."""
     import warnings
 
     import torch
@@ -583,8 +582,8 @@ def export_onnx(net: Any, path: Path, n_box: int, size: int = SIZE) -> Path:
             example,
             str(path),
             input_names=["img", "box"],
-            output_names=["heading"],
-            dynamic_axes={"img": {0: "n"}, "box": {0: "n"}, "heading": {0: "n"}},
+            output_names=[output],
+            dynamic_axes={"img": {0: "n"}, "box": {0: "n"}, output: {0: "n"}},
             dynamo=False,
         )
     return path

@@ -10,12 +10,12 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from services.common.files import write_whole
 from services.heading.dataset import Rows
 from services.heading.tracker import iou_matrix
 
@@ -25,15 +25,15 @@ CACHE = Path("runs/heading_det_cache")
 
 
 def detect_images(
-    data_dir: str | Path, images: list[str], weights: str | None, second_pass: bool = True
+    data_dir: str | Path, images: list[str], weights: str | None, second_pass: bool = True, pairs: str | None = None
 ) -> dict[str, list[list[float]]]:
     """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels.
     `second_pass`: the detector's second pass on full-resolution crops (refine.py), on here by default as in
     `eval detector`; the live detector service runs without it unless its `refine` setting is on. The flip
     test-time augmentation and merge-NMS follow the detector service's settings (`tta`, `merge_iou`; env
-    UAVUGV_DETECTOR_TTA / UAVUGV_DETECTOR_MERGE_IOU), so the boxes are the ones the service would give."""
-    import cv2
-
+    UAVUGV_DETECTOR_TTA / UAVUGV_DETECTOR_MERGE_IOU), so the boxes are the ones the service would give.
+    `pairs`: a pair splitter (pairs.py) the boxes then go through, as the heading service's do (pair_splitter);
+    cached beside the detector's own boxes, which stay cached as they are."""
     from services.detector.infer import Detector  # offline tool only: see the module docstring
     from services.detector.refine import DEFAULT_REFINE
     from services.detector.settings import DetectorSettings
@@ -46,9 +46,28 @@ def detect_images(
     key = hashlib.sha1(
         f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{det.split}|{len(images)}{_options(det)}".encode()
     ).hexdigest()[:16]
-    cache = CACHE / f"{key}.json"
-    if cache.exists():
-        return dict(json.loads(cache.read_text()))
+
+    def detected() -> dict[str, list[list[float]]]:
+        return _cached(CACHE / f"{key}.json", lambda: _detect(det, data_dir, images))
+
+    if pairs is None:
+        return detected()
+    split_digest = hashlib.sha1(Path(pairs).read_bytes()).hexdigest()[:16]  # its content, as for the weights
+    return _cached(CACHE / f"{key}.pairs-{split_digest}.json", lambda: _split(data_dir, detected(), pairs))
+
+
+def _cached(path: Path, make: Any) -> dict[str, list[list[float]]]:
+    if path.exists():
+        return dict(json.loads(path.read_text()))
+    out: dict[str, list[list[float]]] = make()
+    CACHE.mkdir(parents=True, exist_ok=True)
+    write_whole(path, lambda tmp: tmp.write_text(json.dumps(out)))  # two trainings may start together on one set
+    return out
+
+
+def _detect(det: Any, data_dir: str | Path, images: list[str]) -> dict[str, list[list[float]]]:
+    import cv2
+
     out: dict[str, list[list[float]]] = {}
     for k in range(0, len(images), 16):
         chunk = images[k : k + 16]
@@ -60,11 +79,20 @@ def detect_images(
             out[p] = [[float(v) for v in row[:5]] for row in d]
         if k % 800 == 0:
             log.info("detector: %d/%d images", k, len(images))
-    CACHE.mkdir(parents=True, exist_ok=True)
-    # written whole, then renamed, as the crop cache: two trainings started together never read a half-written file
-    tmp = cache.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(out))
-    os.replace(tmp, cache)
+    return out
+
+
+def _split(data_dir: str | Path, dets: dict[str, list[list[float]]], pairs: str) -> dict[str, list[list[float]]]:
+    """Every box round two UGVs replaced by the two (pairs.py); frames without detections are not read."""
+    import cv2
+
+    from services.heading.pairs import load_splitter
+
+    splitter = load_splitter(pairs)
+    out = {}
+    for image, d in dets.items():
+        img = cv2.imread(str(Path(data_dir) / image), cv2.IMREAD_GRAYSCALE) if d else None
+        out[image] = splitter.split(img, np.asarray(d, float)).tolist() if img is not None else d
     return out
 
 
@@ -79,7 +107,7 @@ def matched_detections(
     """Each ground-truth row's best detection in its image by IoU (one detection per UGV, greedy by IoU);
     rows with no detection at IoU >= 0.5 are marked unmatched (counted as `missed`, never dropped silently)."""
     images = sorted(set(rows.image.tolist()))
-    dets = detect_images(data_dir, images, weights, second_pass)
+    dets = detect_images(data_dir, images, weights, second_pass, pair_splitter())
     xyxy = rows.xyxy.copy()
     matched = np.zeros(len(rows), bool)
     for image in images:
@@ -100,7 +128,7 @@ def extra_detections(
     matched rows only, so without these counts a detector change that adds boxes (a looser NMS, a lower conf)
     would look free."""
     images = sorted(set(rows.image.tolist()))
-    dets = detect_images(data_dir, images, weights, second_pass)  # cached by the matching pass before it
+    dets = detect_images(data_dir, images, weights, second_pass, pair_splitter())  # cached by the matching pass
     out = {}
     for image in images:
         d, truth = _detections(dets, image), rows.xyxy[rows.image == image]
@@ -109,6 +137,17 @@ def extra_detections(
         touches = iou_matrix(d[rest, :4], truth).max(axis=1) > 0 if rest and len(truth) else np.zeros(len(rest), bool)
         out[image] = (len(rest), int((~touches).sum()))
     return out
+
+
+def pair_splitter() -> str | None:
+    """The pair splitter the offline tools apply to the detector's boxes, by the heading service's settings
+    (`pairs`, `pairs_weights`, env UAVUGV_HEADING_PAIRS[_WEIGHTS]); None when it runs none."""
+    from services.heading.core import pairs_path
+    from services.heading.settings import HeadingSettings
+    from services.runtime.settings import build_settings
+
+    found = pairs_path(build_settings(HeadingSettings, "heading", {}), live=False)
+    return None if found is None else str(found)
 
 
 def _detections(dets: dict[str, list[list[float]]], image: str) -> np.ndarray:

@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
             node.metrics["tracks"] = float(len(core.tracker.tracks))
             if frames is not None:
                 node.metrics["crop_used"], node.metrics["crop_fallback"] = core.crop_used, core.crop_fallback
+                node.metrics["pairs_split"] = core.pairs_split
             node.detail = f"{state['frames']} frames, {len(core.tracker.tracks)} tracks"
             if now >= state["next_idle"]:
                 state["next_idle"] = now + 1.0 / settings.tick_hz

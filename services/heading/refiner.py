@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from services.common.cli import positive_int
-from services.heading.crop import CACHE, crop_box, crops_for, jitter, merged, mirror, onnx_session, run_net
+from services.heading.crop import CACHE, crop_box, crops_for, export_onnx, jitter, merged, mirror, onnx_session, run_net
 from services.heading.dataset import Rows, concat
 
 log = logging.getLogger("heading.refiner")
@@ -67,7 +67,9 @@ def mirror_offsets(delta: np.ndarray) -> np.ndarray:
     return delta[:, [2, 1, 0, 3]] * MIRROR
 
 
-def build(width: int = 32) -> Any:
+def build(width: int = 32, outputs: int = 4) -> Any:
+    """The refiner's network: four edge offsets out (`outputs`; the pair splitter, pairs.py, reads the same layout
+    with nine)."""
     import torch
     from torch import nn
 
@@ -82,7 +84,7 @@ def build(width: int = 32) -> Any:
                 nn.Conv2d(2 * w, 2 * w, 3, 1, 1), nn.ReLU(),
             )  # fmt: skip
             # 4x4 after pooling: the edges are where things are, so the layout must survive the pool
-            self.head = nn.Sequential(nn.Linear(2 * w * 16 + 4, 128), nn.ReLU(), nn.Linear(128, 4))
+            self.head = nn.Sequential(nn.Linear(2 * w * 16 + 4, 128), nn.ReLU(), nn.Linear(128, outputs))
 
         def forward(self, img: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
             z = nn.functional.adaptive_avg_pool2d(self.conv(img), 4).flatten(1)
@@ -205,20 +207,12 @@ def box_report(inp: np.ndarray, out: np.ndarray, truth: np.ndarray) -> dict[str,
 
 def save_refiner(model: BoxRefiner, path: str | Path, net_width: int, metrics: dict[str, Any]) -> Path:
     """The checkpoint, and beside it its ONNX export (what load_refiner runs when onnxruntime is there)."""
-    import warnings
-
     import torch
 
     ckpt = {"kind": "heading_refiner", "state": model.net.state_dict(), "width": net_width, "size": model.size,
             "pad": model.pad, "metrics": metrics}  # fmt: skip
     torch.save(ckpt, str(path))
-    model.net.eval()
-    example = (torch.zeros(2, 1, model.size, model.size), torch.zeros(2, 4))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(model.net, example, str(Path(path).with_suffix(".onnx")), input_names=["img", "box"],
-                          output_names=["delta"], dynamic_axes={"img": {0: "n"}, "box": {0: "n"}, "delta": {0: "n"}},
-                          dynamo=False)  # fmt: skip
+    export_onnx(model.net, Path(path).with_suffix(".onnx"), 4, model.size, output="delta")
     return Path(path)
 
 

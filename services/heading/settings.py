@@ -21,6 +21,10 @@ class HeadingSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # A crop model trained on refined boxes (`train heading-crop --refiner`) names its box refiner (refiner.py),
     # a second look at each box before it reads the crop; False leaves the refiner out, to measure what it buys.
     refiner: bool = True
+    # Boxes the detector draws round two overlapping UGVs are split in two before tracking (pairs.py), whenever
+    # the frame is at hand. `pairs_weights` None: the shipped heading_pairs.pt (none shipped: off).
+    pairs: bool = True
+    pairs_weights: str | None = None
     frame_buffer: Annotated[int, Meta(ge=1, le=256)] = 8  # recent frames kept to meet their detections
     stale_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 0.5  # no detections for this long → invalid output
     tick_hz: Annotated[float, Meta(gt=0.0, le=200.0)] = 10.0  # invalid estimates keep going out at this rate

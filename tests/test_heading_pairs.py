@@ -1,0 +1,42 @@
+"""The pair splitter (pairs.py): labels from geometry, the mirrored view, splitting a frame's detections."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from services.heading.pairs import PairSplitter, build, label_boxes, mirror_out
+
+
+def test_labels_come_from_how_the_box_fits_one_ugv_or_a_pair() -> None:
+    truth = np.array([[100, 100, 200, 160], [150, 102, 250, 158], [400, 300, 450, 330]], float)
+    union = np.array([100, 100, 250, 160], float)
+    far = np.array([500, 500, 560, 540], float)  # on nothing: a false positive, not two UGVs
+    off = np.array([420, 310, 490, 350], float)  # a third on a UGV: neither clearly
+    label, parts = label_boxes(np.stack([union, truth[0], truth[2], far, off]), truth)
+    assert label.tolist() == [1, 0, 0, 0, -1]
+    np.testing.assert_allclose(parts[0], truth[:2])  # the left UGV first
+    assert not parts[1:].any()
+    # a box round a pair that hides one UGV almost wholly behind the other is that one UGV's box: not two
+    nested = np.array([[100, 100, 200, 160], [105, 104, 195, 158]], float)
+    assert label_boxes(np.array([[100, 100, 200, 160]], float), nested)[0].tolist() == [0]
+
+
+def test_the_mirrored_view_swaps_the_parts_and_mirrors_back() -> None:
+    out = np.random.default_rng(0).normal(size=(5, 9))
+    np.testing.assert_allclose(mirror_out(mirror_out(out)), out)
+    np.testing.assert_allclose(mirror_out(out)[:, 0], out[:, 0])  # the probability is the same either way
+
+
+def test_split_replaces_a_box_by_two_only_when_the_network_says_two() -> None:
+    import torch
+
+    torch.manual_seed(0)
+    img = np.random.default_rng(1).integers(0, 255, (240, 320), dtype=np.uint8)
+    dets = np.array([[40, 50, 140, 110, 0.9, 0], [200, 60, 260, 100, 0.8, 0]], float)
+    always, never = PairSplitter(build(8), threshold=0.0), PairSplitter(build(8), threshold=1.1)
+    np.testing.assert_allclose(never.split(img, dets), dets)
+    out = always.split(img, dets)
+    assert out.shape == (4, 6)
+    assert out[:2, 4].tolist() == [0.9, 0.9] and out[2:, 4].tolist() == [0.8, 0.8]  # each part keeps its box's score
+    assert (out[:, [0, 2]] >= 0).all() and (out[:, [0, 2]] <= 320).all() and (out[:, 2] > out[:, 0]).all()
+    assert always.split(img, np.zeros((0, 6))).shape == (0, 6)
