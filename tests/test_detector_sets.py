@@ -51,3 +51,25 @@ def test_bad_data_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "no frames.csv there" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--merge-iou", "1.5"])
+
+
+def test_the_pair_splitter_option_is_scored_as_eval_detector_scores_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from services.detector.pairs_pass import PairsPass
+    from services.heading.pairs import PairSplitter, build, save_splitter
+
+    a = _set(tmp_path, "a", 0)
+    torch.manual_seed(0)
+    model = YOLO(config_for("tiny")).eval()
+    w = save_checkpoint(tmp_path / "t.pt", "detector", model.state_dict(), model.cfg.to_dict(), {"imgsz": 64}, {})
+    split = save_splitter(PairSplitter(build(8), width=8, threshold=0.0), tmp_path / "pairs.pt", {})  # splits every box
+    args = ["--data", str(a), "--weights", str(w), "--out", str(tmp_path / "out"), "--no-refine", "--json"]
+    assert main([*args, "--pairs", str(split), "--pairs-mode", "replace", "--pairs-min-score", "0"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["options"]["pairs"] == {"weights": str(split), "mode": "replace", "min_score": 0.0, "threshold": None}
+    one = run_eval(str(a), str(w), "all", None, "auto", 1, refine=None, pairs=PairsPass(split, "replace", 0.0))
+    assert report["sets"][0]["map50"] == one["map50"] and report["sets"][0]["on_nothing"] == one["on_nothing"]
+    assert one["pairs"]["mode"] == "replace"
+    with pytest.raises(FileNotFoundError, match="train heading-pairs"):
+        run_eval(str(a), str(w), "all", None, "auto", 1, refine=None, pairs=PairsPass(tmp_path / "none.pt"))

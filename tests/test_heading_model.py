@@ -379,6 +379,9 @@ def test_detector_boxes_with_and_without_the_second_pass(tmp_path: Path, monkeyp
     assert sum(len(first[p]) for p in images) > 0
     assert [len(split[p]) for p in images] == [2 * len(first[p]) for p in images]
     assert detector_adapter.detect_images(data, images, None, second_pass=False) == first
+    # at a threshold no box reaches: its own cache, every box as the detector gave it
+    never = detector_adapter.detect_images(data, images, None, False, str(always), pairs_threshold=1.0)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 4 and never == first
 
 
 def test_eval_defaults_to_what_the_service_runs() -> None:

@@ -300,14 +300,16 @@ def test_core_splits_a_box_round_two_ugvs_before_tracking(tmp_path: Path) -> Non
     image = render(cam, ugv_corners(4.0, 0.8, 0.3), 0)
     ys, xs = np.nonzero(image > 150)
     b = [float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())]
-    on, off = (
+    on, off, above = (
         HeadingCore.from_settings(HeadingSettings(**base)),
         HeadingCore.from_settings(HeadingSettings(**base, pairs=False)),
+        HeadingCore.from_settings(HeadingSettings(**base, pairs_threshold=1.0)),  # set above the checkpoint's 0
     )
     for k in range(3):
         got = on.update(detections(k, [b]), now_s=k * 0.033, image=image)
         want = off.update(detections(k, [b]), now_s=k * 0.033, image=image)
-    assert on.pairs_split == 3 and off.pairs_split == 0 and off._pairs is None
+        above.update(detections(k, [b]), now_s=k * 0.033, image=image)
+    assert on.pairs_split == 3 and off.pairs_split == 0 and off._pairs is None and above.pairs_split == 0
     assert len(got.targets) == 2 and len(want.targets) == 1  # each part its own track
     on.update(detections(3, [b]), now_s=0.1, image=None)  # no frame: nothing to look at, nothing split
     assert on.pairs_split == 3

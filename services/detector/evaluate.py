@@ -24,6 +24,7 @@ from services.common.cli import unit_interval
 from services.detector.data import YoloDataset, list_split, read_gray, read_labels, xywhn_to_xyxy
 from services.detector.infer import Detector, nms_postprocess
 from services.detector.metrics import DetectionMetrics, box_iou, evaluate, label_matches, on_nothing, overlapping
+from services.detector.pairs_pass import PairsPass, add_pairs_options, pairs_pass
 from services.detector.refine import DEFAULT_REFINE, RefineConfig
 from services.detector.split import DEFAULT_SPLIT, SplitConfig
 
@@ -109,6 +110,7 @@ def run_eval(
     iou: float = 0.6,
     tta: bool = False,
     merge_iou: float = 0.0,
+    pairs: PairsPass | None = None,
 ) -> dict[str, Any]:
     paths = list_split(data, split)[:limit]
     if not paths:
@@ -126,6 +128,7 @@ def run_eval(
         tta=tta,
         merge_iou=merge_iou,
     )
+    splitter = None if pairs is None else pairs.load()
     preds, gts, times = [], [], []
     ignore: list[np.ndarray] = []
     groups: dict[str, list[np.ndarray]] = {"clean": [], "overlap": [], "occluded": [], "cut_off": []}
@@ -144,7 +147,10 @@ def run_eval(
             groups["clean"].append(~(occ | cut | pair))
         groups["overlap"].append(pair)
         t0 = time.perf_counter()
-        preds.append(det([img])[0])
+        pred = det([img])[0]
+        if splitter is not None and pairs is not None:
+            pred = splitter.split(img, pred, pairs.mode, pairs.min_score)
+        preds.append(pred)
         times.append((time.perf_counter() - t0) * 1e3)
     m = evaluate(preds, gts)
     # The same predictions with the UGVs the sim flags (under half visible, or cut off by the border) counted
@@ -194,6 +200,7 @@ def run_eval(
         "nms_iou": iou,
         "tta": tta,
         "merge_iou": merge_iou,
+        "pairs": None if pairs is None else pairs.record(),
         "weights": str(det.weights),
         "data": str(data),
         "split": split,
@@ -227,6 +234,7 @@ def main(argv: list[str]) -> int:
         "--tta", action="store_true", help="the first pass on the frame and its mirror (detector HISTORY.md)"
     )
     p.add_argument("--merge-iou", type=unit_interval, default=0.0, help="merge-NMS at this IoU (0: off)")
+    add_pairs_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     if a.backend == "torch":
@@ -236,8 +244,9 @@ def main(argv: list[str]) -> int:
     cfg = RefineConfig(conf=a.refine_conf) if a.refine else None
     merged = DEFAULT_SPLIT if a.split_merged else None
     res = run_eval(
-        a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged, a.iou, a.tta, a.merge_iou
-    )
+        a.data, a.weights, a.split, a.imgsz, a.backend, a.threads, a.limit, cfg, merged, a.iou, a.tta, a.merge_iou,
+        pairs_pass(a),
+    )  # fmt: skip
     if a.json:
         print(json.dumps(res))
     else:

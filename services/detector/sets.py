@@ -20,6 +20,7 @@ from typing import Any
 from services.common.cli import unit_interval
 from services.common.plots import save_figure
 from services.common.sets import compare_sets
+from services.detector.pairs_pass import PairsPass, add_pairs_options, pairs_pass
 
 TARGETS = {"map50": 0.99, "map50_95": 0.85}  # issue #4 (the paper: 0.95 mAP@0.5)
 KEPT = (
@@ -42,6 +43,8 @@ def score_sets(folders: list[Path], options: dict[str, Any]) -> dict[str, Any]:
     from services.detector.refine import DEFAULT_REFINE
 
     kwargs = {**options, "refine": DEFAULT_REFINE if options["refine"] else None}
+    if options.get("pairs"):  # the pair splitter's options as recorded (pairs_pass.py)
+        kwargs["pairs"] = PairsPass(**{**options["pairs"], "weights": Path(options["pairs"]["weights"])})
     sets, weights = [], None
     for i, folder in enumerate(folders, 1):
         t0 = time.monotonic()
@@ -125,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True, help="the second pass (on)")
     p.add_argument("--tta", action="store_true", help="the first pass on the frame and its mirror")
     p.add_argument("--merge-iou", type=unit_interval, default=0.0, help="merge-NMS at this IoU (0: off)")
+    add_pairs_options(p)
     p.add_argument("--out", default="runs/detector_sets", help="folder for sets.png")
     p.add_argument("--against", default=None, metavar="OLD.json", help="an earlier detector-sets report")
     p.add_argument("--json", action="store_true", help="print only the JSON object (always JSON)")
@@ -148,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         "refine": a.refine,
         "tta": a.tta,
         "merge_iou": a.merge_iou,
+        "pairs": None if (pairs := pairs_pass(a)) is None else pairs.record(),
     }
     report = score_sets(folders, options)
     if old is not None:

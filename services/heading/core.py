@@ -159,6 +159,8 @@ class HeadingCore:
             self._crop = load(self._crop_path, None, refiner=self.settings.refiner)
         if self._pairs is None and self._pairs_path is not None:
             self._pairs = importlib.import_module("services.heading.pairs").load_splitter(self._pairs_path)
+            if self.settings.pairs_threshold is not None:
+                self._pairs.threshold = self.settings.pairs_threshold
 
     def _split_pairs(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each box round two UGVs replaced by the two, so each gets its own track (pairs.py)."""

@@ -25,7 +25,12 @@ CACHE = Path("runs/heading_det_cache")
 
 
 def detect_images(
-    data_dir: str | Path, images: list[str], weights: str | None, second_pass: bool = True, pairs: str | None = None
+    data_dir: str | Path,
+    images: list[str],
+    weights: str | None,
+    second_pass: bool = True,
+    pairs: str | None = None,
+    pairs_threshold: float | None = None,
 ) -> dict[str, list[list[float]]]:
     """image path (relative to data_dir) -> detections [[x1, y1, x2, y2, score], ...] in source pixels.
     `second_pass`: the detector's second pass on full-resolution crops (refine.py), on here by default as in
@@ -33,7 +38,8 @@ def detect_images(
     test-time augmentation and merge-NMS follow the detector service's settings (`tta`, `merge_iou`; env
     UAVUGV_DETECTOR_TTA / UAVUGV_DETECTOR_MERGE_IOU), so the boxes are the ones the service would give.
     `pairs`: a pair splitter (pairs.py) the boxes then go through, as the heading service's do (pair_splitter);
-    cached beside the detector's own boxes, which stay cached as they are."""
+    cached beside the detector's own boxes, which stay cached as they are; `pairs_threshold`: the probability it
+    splits at (None: its own)."""
     from services.detector.infer import Detector  # offline tool only: see the module docstring
     from services.detector.refine import DEFAULT_REFINE
     from services.detector.settings import DetectorSettings
@@ -53,7 +59,10 @@ def detect_images(
     if pairs is None:
         return detected()
     split_digest = hashlib.sha1(Path(pairs).read_bytes()).hexdigest()[:16]  # its content, as for the weights
-    return _cached(CACHE / f"{key}.pairs-{split_digest}.json", lambda: _split(data_dir, detected(), pairs))
+    at = "" if pairs_threshold is None else f"-at{pairs_threshold:g}"
+    return _cached(
+        CACHE / f"{key}.pairs-{split_digest}{at}.json", lambda: _split(data_dir, detected(), pairs, pairs_threshold)
+    )
 
 
 def _cached(path: Path, make: Any) -> dict[str, list[list[float]]]:
@@ -82,13 +91,17 @@ def _detect(det: Any, data_dir: str | Path, images: list[str]) -> dict[str, list
     return out
 
 
-def _split(data_dir: str | Path, dets: dict[str, list[list[float]]], pairs: str) -> dict[str, list[list[float]]]:
+def _split(
+    data_dir: str | Path, dets: dict[str, list[list[float]]], pairs: str, threshold: float | None
+) -> dict[str, list[list[float]]]:
     """Every box round two UGVs replaced by the two (pairs.py); frames without detections are not read."""
     import cv2
 
     from services.heading.pairs import load_splitter
 
     splitter = load_splitter(pairs)
+    if threshold is not None:
+        splitter.threshold = threshold
     out = {}
     for image, d in dets.items():
         img = cv2.imread(str(Path(data_dir) / image), cv2.IMREAD_GRAYSCALE) if d else None
@@ -107,7 +120,7 @@ def matched_detections(
     """Each ground-truth row's best detection in its image by IoU (one detection per UGV, greedy by IoU);
     rows with no detection at IoU >= 0.5 are marked unmatched (counted as `missed`, never dropped silently)."""
     images = sorted(set(rows.image.tolist()))
-    dets = detect_images(data_dir, images, weights, second_pass, pair_splitter())
+    dets = detect_images(data_dir, images, weights, second_pass, pair_splitter(), pair_threshold())
     xyxy = rows.xyxy.copy()
     matched = np.zeros(len(rows), bool)
     for image in images:
@@ -128,7 +141,7 @@ def extra_detections(
     matched rows only, so without these counts a detector change that adds boxes (a looser NMS, a lower conf)
     would look free."""
     images = sorted(set(rows.image.tolist()))
-    dets = detect_images(data_dir, images, weights, second_pass, pair_splitter())  # cached by the matching pass
+    dets = detect_images(data_dir, images, weights, second_pass, pair_splitter(), pair_threshold())  # cached
     out = {}
     for image in images:
         d, truth = _detections(dets, image), rows.xyxy[rows.image == image]
@@ -148,6 +161,14 @@ def pair_splitter() -> str | None:
 
     found = pairs_path(build_settings(HeadingSettings, "heading", {}), live=False)
     return None if found is None else str(found)
+
+
+def pair_threshold() -> float | None:
+    """The probability the offline tools' pair splitter splits at (`pairs_threshold`); None: the splitter's own."""
+    from services.heading.settings import HeadingSettings
+    from services.runtime.settings import build_settings
+
+    return build_settings(HeadingSettings, "heading", {}).pairs_threshold
 
 
 def _detections(dets: dict[str, list[list[float]]], image: str) -> np.ndarray:

@@ -27,7 +27,7 @@ import numpy as np
 from services.heading.baseline import Camera, baseline_heading_deg, camera_for_dataset
 from services.heading.core import SHIPPED, SHIPPED_CROP, crop_path
 from services.heading.dataset import Rows, load_rows
-from services.heading.detector_adapter import extra_detections, pair_splitter
+from services.heading.detector_adapter import extra_detections, pair_splitter, pair_threshold
 from services.heading.features import NEEDS_CAMERA, box_features
 from services.heading.groups import group_table, row_groups
 from services.heading.model import Predictor
@@ -102,6 +102,7 @@ def evaluate(
     report: dict[str, Any] = {"data": data, "boxes": boxes, "camera": "per-row" if cams else "fixed", **info}
     report["second_pass"] = second_pass if boxes == "detector" else None
     report["pairs"] = pair_splitter() if boxes == "detector" else None  # the pair splitter the boxes went through
+    report["pairs_threshold"] = pair_threshold() if boxes == "detector" else None
     refiner_used = model.refiner if model is not None and boxes == "detector" else None
     report["refiner"] = str(refiner_used.path) if refiner_used is not None else None
     groups = row_groups(rows, xyxy)

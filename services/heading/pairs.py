@@ -100,23 +100,34 @@ class PairSplitter:
         parts = np.stack([apply(xyxy, out[:, 1:5]), apply(xyxy, out[:, 5:9])], axis=1)
         return prob, parts
 
-    def split(self, img: np.ndarray, dets: np.ndarray) -> np.ndarray:
+    def split(self, img: np.ndarray, dets: np.ndarray, mode: str = "replace", min_score: float = 0.0) -> np.ndarray:
         """One grayscale frame's (n, 5+) detections (x1, y1, x2, y2, score, ...) -> the same with every box that
-        stands for two UGVs replaced by the two, each with the box's score."""
+        stands for two UGVs replaced by the two, each with the box's score (`mode` "replace": one box per UGV, as
+        a tracker needs). `mode` "add": the box kept and the two added after it with its score times the
+        probability, ranked below it (what a ranked metric such as mAP wants: a wrong split costs a low-ranked
+        false positive, not a confident one). Boxes scored under `min_score` are passed through unread."""
+        if mode not in ("replace", "add"):
+            raise ValueError(f"pair-splitter mode must be 'replace' or 'add', not {mode!r}")
         dets = np.asarray(dets, float)
-        if not len(dets):
+        read = np.flatnonzero(dets[:, 4] >= min_score) if len(dets) else np.zeros(0, int)
+        if not len(read):
             return dets
-        crops = np.stack([crop_box(img, b, SIZE, "fill", PAD) for b in dets[:, :4]])
+        crops = np.stack([crop_box(img, b, SIZE, "fill", PAD) for b in dets[read, :4]])
         h, w = img.shape[:2]
-        prob, parts = self.predict(crops, dets[:, :4], np.full(len(dets), w), np.full(len(dets), h))
-        out = []
+        prob, parts = self.predict(crops, dets[read, :4], np.full(len(read), w), np.full(len(read), h))
+        two = dict(zip(read.tolist(), range(len(read)), strict=True))
+        out, added = [], []
         for k, d in enumerate(dets):
-            if prob[k] >= self.threshold:
-                for part in parts[k]:
-                    out.append(np.r_[np.clip(part, 0, [w, h, w, h]), d[4:]])
-            else:
+            j = two.get(k)
+            if j is None or prob[j] < self.threshold:
                 out.append(d)
-        return np.asarray(out, float)
+                continue
+            if mode == "add":
+                out.append(d)
+            score = d[4] * (prob[j] if mode == "add" else 1.0)
+            for part in parts[j]:
+                (added if mode == "add" else out).append(np.r_[np.clip(part, 0, [w, h, w, h]), score, d[5:]])
+        return np.asarray(out + added, float).reshape(-1, dets.shape[1])
 
 
 def train_splitter(

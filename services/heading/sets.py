@@ -28,7 +28,7 @@ import numpy as np
 
 from services.common.plots import save_figure
 from services.common.sets import compare_sets
-from services.heading.detector_adapter import pair_splitter
+from services.heading.detector_adapter import pair_splitter, pair_threshold
 from services.heading.eval import PREDICTION_COLUMNS, default_weights, evaluate, tail
 from services.heading.model import Predictor
 from services.heading.train import add_common_args, metrics
@@ -126,6 +126,7 @@ def score_sets(
         "boxes": boxes,
         "second_pass": second_pass if boxes == "detector" else None,
         "pairs": pair_splitter() if boxes == "detector" else None,  # the pair splitter the boxes went through
+        "pairs_threshold": pair_threshold() if boxes == "detector" else None,
         "targets": TARGETS,
         "sets": sets,
         "pooled": pooled,

@@ -25,6 +25,7 @@ class HeadingSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     # the frame is at hand. `pairs_weights` None: the shipped heading_pairs.pt (none shipped: off).
     pairs: bool = True
     pairs_weights: str | None = None
+    pairs_threshold: Prob | None = None  # the two-UGV probability a box is split at; None: the splitter's own
     frame_buffer: Annotated[int, Meta(ge=1, le=256)] = 8  # recent frames kept to meet their detections
     stale_age_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 0.5  # no detections for this long → invalid output
     tick_hz: Annotated[float, Meta(gt=0.0, le=200.0)] = 10.0  # invalid estimates keep going out at this rate
