@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from services.heading.pairs import PairSplitter, build, label_boxes, mirror_out
 
@@ -43,7 +46,6 @@ def test_split_replaces_a_box_by_two_only_when_the_network_says_two() -> None:
 
 
 def test_add_mode_keeps_the_box_and_ranks_the_parts_below_it() -> None:
-    import pytest
     import torch
 
     torch.manual_seed(0)
@@ -58,3 +60,27 @@ def test_add_mode_keeps_the_box_and_ranks_the_parts_below_it() -> None:
     assert (out[2:, 4] < 0.9).all() and (out[2:, 4] > 0).all()  # the parts: the box's score times the probability
     with pytest.raises(ValueError, match="mode"):
         always.split(img, dets, mode="both")
+
+
+def test_train_heading_pairs_writes_a_splitter_and_its_threshold_curve(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from services.heading import detector_adapter
+    from services.heading.baseline import Camera
+    from services.heading.pairs import load_splitter
+    from services.heading.pairs_train import main
+    from services.heading.synth import generate, write
+
+    monkeypatch.setattr(detector_adapter, "CACHE", tmp_path / "cache")
+    cam = Camera.from_fov(640, 640)
+    data = write(tmp_path / "d", generate(12, 3, cam), cam, 60.0, images=True)
+    assert main(["--data", str(data), "--out", str(tmp_path / "run"), "--epochs", "1", "--width", "8"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    curve = summary["val_test_detector_boxes"]["by_threshold"]
+    assert list(curve) == ["0.2", "0.3", "0.4", "0.5", "0.6", "0.7", "0.8"]
+    assert [c["called_two"] for c in curve.values()] == sorted((c["called_two"] for c in curve.values()), reverse=True)
+    assert summary["train_boxes"] > 0 and summary["width"] == 8
+    model = load_splitter(tmp_path / "run" / "heading_pairs.pt")
+    assert model.width == 8 and (tmp_path / "run" / "heading_pairs.onnx").exists()

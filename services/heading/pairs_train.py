@@ -84,12 +84,21 @@ def report(model: PairSplitter, s: dict[str, np.ndarray]) -> dict[str, Any]:
     from services.heading.refiner import iou_pairs
 
     prob, parts = model.predict(s["crop"], s["inp"], s["w"], s["h"])
-    said, two = prob >= model.threshold, s["label"] == 1
-    hit = said & two
+    two = s["label"] == 1
+
+    def at(threshold: float) -> dict[str, Any]:
+        said = prob >= threshold
+        hit = said & two
+        return {"called_two": int(said.sum()), "recall": float(hit.sum() / max(1, two.sum())),
+                "precision": float(hit.sum() / max(1, said.sum()))}  # fmt: skip
+
+    hit = (prob >= model.threshold) & two
     fit = [iou_pairs(parts[hit, k], s["parts"][hit, k]) for k in (0, 1)]
-    return {"boxes": int(len(two)), "two": int(two.sum()), "called_two": int(said.sum()),
-            "recall": float(hit.sum() / max(1, two.sum())), "precision": float(hit.sum() / max(1, said.sum())),
-            "parts_mean_iou": float(np.concatenate(fit).mean()) if hit.any() else float("nan")}  # fmt: skip
+    # the trade-off a user moves with the heading service's pairs_threshold
+    curve = {f"{t:g}": at(t) for t in (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)}
+    return {"boxes": int(len(two)), "two": int(two.sum()), **at(model.threshold),
+            "parts_mean_iou": float(np.concatenate(fit).mean()) if hit.any() else float("nan"),
+            "by_threshold": curve}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
