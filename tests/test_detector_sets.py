@@ -65,11 +65,11 @@ def test_the_pair_splitter_option_is_scored_as_eval_detector_scores_it(
     w = save_checkpoint(tmp_path / "t.pt", "detector", model.state_dict(), model.cfg.to_dict(), {"imgsz": 64}, {})
     split = save_splitter(PairSplitter(build(8), width=8, threshold=0.0), tmp_path / "pairs.pt", {})  # splits every box
     args = ["--data", str(a), "--weights", str(w), "--out", str(tmp_path / "out"), "--no-refine", "--json"]
-    assert main([*args, "--pairs", str(split), "--pairs-mode", "replace", "--pairs-min-score", "0"]) == 0
+    assert main([*args, "--pairs", str(split), "--pairs-min-score", "0"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["options"]["pairs"] == {"weights": str(split), "mode": "replace", "min_score": 0.0, "threshold": None}
-    one = run_eval(str(a), str(w), "all", None, "auto", 1, refine=None, pairs=PairsPass(split, "replace", 0.0))
+    assert report["options"]["pairs"] == {"weights": str(split), "min_score": 0.0, "threshold": None}
+    one = run_eval(str(a), str(w), "all", None, "auto", 1, refine=None, pairs=PairsPass(split, 0.0))
     assert report["sets"][0]["map50"] == one["map50"] and report["sets"][0]["on_nothing"] == one["on_nothing"]
-    assert one["pairs"]["mode"] == "replace"
+    assert one["pairs"]["min_score"] == 0.0
     with pytest.raises(FileNotFoundError, match="train heading-pairs"):
         run_eval(str(a), str(w), "all", None, "auto", 1, refine=None, pairs=PairsPass(tmp_path / "none.pt"))

@@ -45,21 +45,16 @@ def test_split_replaces_a_box_by_two_only_when_the_network_says_two() -> None:
     assert always.split(img, np.zeros((0, 6))).shape == (0, 6)
 
 
-def test_add_mode_keeps_the_box_and_ranks_the_parts_below_it() -> None:
+def test_boxes_under_the_min_score_are_not_read() -> None:
     import torch
 
     torch.manual_seed(0)
     img = np.random.default_rng(1).integers(0, 255, (240, 320), dtype=np.uint8)
     dets = np.array([[40, 50, 140, 110, 0.9, 0], [200, 60, 260, 100, 0.05, 0]], float)
-    always = PairSplitter(build(8), threshold=0.0)
-    out = always.split(img, dets, mode="add", min_score=0.1)
-    assert out.shape == (4, 6)
-    np.testing.assert_allclose(out[:2], dets)  # both boxes kept as they were; the low one not read at all
-    prob, _ = always.predict(np.zeros((0, 64, 64)), np.zeros((0, 4)), np.zeros(0), np.zeros(0))
-    assert prob.shape == (0,)
-    assert (out[2:, 4] < 0.9).all() and (out[2:, 4] > 0).all()  # the parts: the box's score times the probability
-    with pytest.raises(ValueError, match="mode"):
-        always.split(img, dets, mode="both")
+    out = PairSplitter(build(8), threshold=0.0).split(img, dets, min_score=0.1)
+    assert out.shape == (3, 6)
+    np.testing.assert_allclose(out[2], dets[1])  # the low box as it was, after the high one's two parts
+    assert out[:2, 4].tolist() == [0.9, 0.9]
 
 
 def test_train_heading_pairs_writes_a_splitter_and_its_threshold_curve(

@@ -149,7 +149,7 @@ def run_eval(
         t0 = time.perf_counter()
         pred = det([img])[0]
         if splitter is not None and pairs is not None:
-            pred = splitter.split(img, pred, pairs.mode, pairs.min_score)
+            pred = splitter.split(img, pred, pairs.min_score)
         preds.append(pred)
         times.append((time.perf_counter() - t0) * 1e3)
     m = evaluate(preds, gts)

@@ -1,9 +1,9 @@
 """The heading service's pair splitter (services/heading/pairs.py) run on the detector's boxes, as an option of
-the detector's evaluation: what it would do to mAP if the detector published split boxes itself.
+the detector's evaluation: what mAP would be if the detector published split boxes itself. Each box round two
+UGVs is replaced by the two, as the heading service sees them.
 
-Why an option and not the default: the splitter was trained for the heading model (boxes at the service's
-confidence, one box per UGV), and a ranked metric reads it differently. "replace" gives what the heading service
-sees; "add" keeps each box and ranks its two parts below it, which is what mAP rewards."""
+Why an option and not the default: on the seven unseen sets it moves mAP@0.5 by +0.0009 in the mean (detector
+HISTORY.md, thirty-sixth session), far from #4's target, and the heading service splits the boxes it gets itself."""
 
 from __future__ import annotations
 
@@ -20,7 +20,6 @@ SHIPPED = Path(__file__).resolve().parents[1] / "heading" / "weights" / "heading
 @dataclass(frozen=True)
 class PairsPass:
     weights: Path
-    mode: str = "add"
     min_score: float = 0.05  # boxes under this are passed through unread: the splitter is for UGVs, not noise
     threshold: float | None = None  # None: the checkpoint's own
 
@@ -35,8 +34,7 @@ class PairsPass:
         return splitter
 
     def record(self) -> dict[str, Any]:
-        return {"weights": str(self.weights), "mode": self.mode, "min_score": self.min_score,
-                "threshold": self.threshold}  # fmt: skip
+        return {"weights": str(self.weights), "min_score": self.min_score, "threshold": self.threshold}
 
 
 def add_pairs_options(p: argparse.ArgumentParser) -> None:
@@ -48,7 +46,6 @@ def add_pairs_options(p: argparse.ArgumentParser) -> None:
         metavar="WEIGHTS",
         help="run the pair splitter on the boxes (pairs_pass.py); without a value, the shipped one (default: off)",
     )
-    p.add_argument("--pairs-mode", default="add", choices=["add", "replace"], help="what a split does to the box")
     p.add_argument("--pairs-min-score", type=unit_interval, default=PairsPass.min_score, help="boxes read from")
     p.add_argument("--pairs-threshold", type=unit_interval, default=None, help="two-UGV probability to split at")
 
@@ -56,4 +53,4 @@ def add_pairs_options(p: argparse.ArgumentParser) -> None:
 def pairs_pass(a: argparse.Namespace) -> PairsPass | None:
     if a.pairs is None:
         return None
-    return PairsPass(Path(a.pairs), a.pairs_mode, a.pairs_min_score, a.pairs_threshold)
+    return PairsPass(Path(a.pairs), a.pairs_min_score, a.pairs_threshold)

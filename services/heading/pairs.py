@@ -100,14 +100,11 @@ class PairSplitter:
         parts = np.stack([apply(xyxy, out[:, 1:5]), apply(xyxy, out[:, 5:9])], axis=1)
         return prob, parts
 
-    def split(self, img: np.ndarray, dets: np.ndarray, mode: str = "replace", min_score: float = 0.0) -> np.ndarray:
+    def split(self, img: np.ndarray, dets: np.ndarray, min_score: float = 0.0) -> np.ndarray:
         """One grayscale frame's (n, 5+) detections (x1, y1, x2, y2, score, ...) -> the same with every box that
-        stands for two UGVs replaced by the two, each with the box's score (`mode` "replace": one box per UGV, as
-        a tracker needs). `mode` "add": the box kept and the two added after it with its score times the
-        probability, ranked below it (what a ranked metric such as mAP wants: a wrong split costs a low-ranked
-        false positive, not a confident one). Boxes scored under `min_score` are passed through unread."""
-        if mode not in ("replace", "add"):
-            raise ValueError(f"pair-splitter mode must be 'replace' or 'add', not {mode!r}")
+        stands for two UGVs replaced by the two, each with the box's score. Boxes scored under `min_score` are
+        passed through unread. (Keeping the box and adding its parts ranked below it scored worse on mAP@0.5:
+        detector HISTORY.md, thirty-sixth session.)"""
         dets = np.asarray(dets, float)
         read = np.flatnonzero(dets[:, 4] >= min_score) if len(dets) else np.zeros(0, int)
         if not len(read):
@@ -115,19 +112,15 @@ class PairSplitter:
         crops = np.stack([crop_box(img, b, SIZE, "fill", PAD) for b in dets[read, :4]])
         h, w = img.shape[:2]
         prob, parts = self.predict(crops, dets[read, :4], np.full(len(read), w), np.full(len(read), h))
-        two = dict(zip(read.tolist(), range(len(read)), strict=True))
-        out, added = [], []
+        split = dict(zip(read[prob >= self.threshold].tolist(), parts[prob >= self.threshold], strict=True))
+        out = []
         for k, d in enumerate(dets):
-            j = two.get(k)
-            if j is None or prob[j] < self.threshold:
+            if k not in split:
                 out.append(d)
                 continue
-            if mode == "add":
-                out.append(d)
-            score = d[4] * (prob[j] if mode == "add" else 1.0)
-            for part in parts[j]:
-                (added if mode == "add" else out).append(np.r_[np.clip(part, 0, [w, h, w, h]), score, d[5:]])
-        return np.asarray(out + added, float).reshape(-1, dets.shape[1])
+            for part in split[k]:
+                out.append(np.r_[np.clip(part, 0, [w, h, w, h]), d[4:]])
+        return np.asarray(out, float).reshape(-1, dets.shape[1])
 
 
 def train_splitter(
