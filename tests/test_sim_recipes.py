@@ -4,6 +4,9 @@ after an interruption and refused when its folder holds another set."""
 from __future__ import annotations
 
 import json
+import shutil
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -88,3 +91,40 @@ def test_make_generates_keeps_remakes_and_refuses(tmp_path: Path, capsys: pytest
     (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "renderer": "tiny"}))
     assert recipes.main(argv) == 0 and "tiny drawn without egl" in capsys.readouterr().err
     assert recipes.main(["--list", *argv]) == 0 and " tiny " in capsys.readouterr().out
+
+
+def test_two_makes_share_the_sets(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A set locked by another `dataset make` is left to it and taken up when the lock goes: not made again when the
+    other finished it, made here when the other stopped without finishing it."""
+    rfile, root = tmp_path / "r.toml", tmp_path / "data"
+    rfile.write_text(TINY)
+    root.mkdir()
+    sets = load(rfile)
+    for other_finishes in (True, False):
+        for name in ("tiny", "tiny2"):
+            shutil.rmtree(root / name, ignore_errors=True)
+        lock = recipes.take_lock(root, "tiny2")  # another make, busy with tiny2
+        assert lock is not None and recipes.take_lock(root, "tiny2") is None
+        failed: list[list[str]] = []
+        worker = threading.Thread(
+            target=lambda out=failed: out.append(recipes.make([sets["tiny"], sets["tiny2"]], root, 2, False))
+        )
+        worker.start()
+        deadline = time.monotonic() + 120  # a failed tiny must fail the test, not hang it
+        while state(sets["tiny"], root) != "made" and worker.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert worker.is_alive() and state(sets["tiny2"], root) == "missing"  # tiny2 left to the lock's holder
+        if other_finishes:
+            assert (
+                recipes.main(["tiny2", "--root", str(tmp_path / "elsewhere"), "--recipes", str(rfile), "--quiet"]) == 0
+            )
+            shutil.copytree(tmp_path / "elsewhere" / "tiny2", root / "tiny2")
+            made_at = (root / "tiny2" / "frames.csv").stat().st_mtime_ns
+        lock.close()
+        worker.join(timeout=120)
+        assert failed == [[]] and state(sets["tiny2"], root) == "made"
+        err = capsys.readouterr().err
+        if other_finishes:
+            assert "tiny2: made meanwhile" in err and (root / "tiny2" / "frames.csv").stat().st_mtime_ns == made_at
+        else:
+            assert "start tiny2" in err

@@ -4,11 +4,15 @@ Each set is one `uavugv dataset generate` process with one worker, `--jobs` of t
 sets keeps every core busy. A set counts as made when its meta.json matches the recipe (seed, frames, task, every
 world option); a folder left by an interrupted run (frames.csv, no meta.json) is made again, and a folder holding
 another set is an error unless `--force`, since silently mixing two sets would corrupt every figure read off it.
+Several `dataset make` at once share the work: each holds a lock on a set while it makes it (the generating process
+holds it too, so a make stopped midway does not free a set still being written), one that finds a set locked goes
+on with the others and comes back to it, and a set another process finished meanwhile is not made again.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import os
 import shlex
@@ -139,24 +143,37 @@ def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True) -> li
     """Generate `todo` under `root`, `jobs` processes at a time; returns the names that failed."""
     root.mkdir(parents=True, exist_ok=True)
     queue = list(todo)
-    running: dict[str, tuple[Recipe, subprocess.Popen[bytes], Path, float]] = {}
+    running: dict[str, tuple[Recipe, subprocess.Popen[bytes], Path, float, Any]] = {}
     done_frames, failed = 0, []
     total = sum(r.frames for r in todo)
     bar = tqdm(total=total, desc="dataset make", unit="frame", disable=not progress, file=sys.stderr)
     while queue or running:
+        busy: list[Recipe] = []  # locked by another `dataset make`: tried again after the others
         while queue and len(running) < jobs:
             r = queue.pop(0)
+            lock = take_lock(root, r.name)
+            if lock is None:
+                busy.append(r)
+                continue
+            if state(r, root) == "made":  # another process finished it while this one waited
+                lock.close()
+                done_frames += r.frames
+                tqdm.write(f"{r.name}: made meanwhile by another process", file=sys.stderr)
+                continue
             folder = root / r.name
             log = root / f"{r.name}.log"
             cmd = [sys.executable, "-m", "services.cli", "dataset", "generate", "--out", str(folder), *r.args]
             cmd += ["--workers", "1", "--quiet", "--force"]
             with log.open("wb") as f:
-                running[r.name] = (r, subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT), log, time.monotonic())
+                proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, pass_fds=(lock.fileno(),))
+            running[r.name] = (r, proc, log, time.monotonic(), lock)
             tqdm.write(f"start {r.name}: {r.frames} frames, log {log}", file=sys.stderr)
+        queue += busy
         time.sleep(POLL_S)
-        for name, (r, proc, log, t0) in list(running.items()):
+        for name, (r, proc, log, t0, lock) in list(running.items()):
             if proc.poll() is None:
                 continue
+            lock.close()
             del running[name]
             frames = r.frames
             done_frames += frames
@@ -174,6 +191,18 @@ def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True) -> li
         bar.refresh()
     bar.close()
     return failed
+
+
+def take_lock(root: Path, name: str) -> Any:
+    """An exclusive lock on making set `name` under `root` (an open file; closing it frees the lock), or None when
+    another process holds it."""
+    f = (root / f".{name}.lock").open("w")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        return None
+    return f
 
 
 def parser() -> argparse.ArgumentParser:
