@@ -128,3 +128,27 @@ def test_two_makes_share_the_sets(tmp_path: Path, capsys: pytest.CaptureFixture[
             assert "tiny2: made meanwhile" in err and (root / "tiny2" / "frames.csv").stat().st_mtime_ns == made_at
         else:
             assert "start tiny2" in err
+
+
+def test_the_cores_are_shared_among_the_jobs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each set's generate process gets cores // jobs workers: all of them for one set at a time."""
+    rfile, root = tmp_path / "r.toml", tmp_path / "data"
+    rfile.write_text(TINY)
+    seen: list[list[str]] = []
+    real = recipes.subprocess.Popen
+
+    def popen(cmd: list[str], **kw: object) -> object:
+        seen.append(cmd)
+        return real(cmd, **kw)  # type: ignore[call-overload]
+
+    monkeypatch.setattr(recipes.subprocess, "Popen", popen)
+    monkeypatch.setattr(recipes.os, "cpu_count", lambda: 4)
+    for jobs, want in (("1", "4"), ("8", "1")):
+        seen.clear()
+        shutil.rmtree(root, ignore_errors=True)
+        assert recipes.main(["@t", "--root", str(root), "--recipes", str(rfile), "--quiet", "--jobs", jobs]) == 0
+        assert f"{want} worker(s) each" in capsys.readouterr().err
+        assert len(seen) == 2 and all(c[c.index("--workers") + 1] == want for c in seen)
+        assert state(load(rfile)["tiny2"], root) == "made"

@@ -1,9 +1,11 @@
 """`uavugv dataset make`: generate the named sets of `recipes.toml` (or every set with a tag) that are not there yet.
 
-Each set is one `uavugv dataset generate` process with one worker, `--jobs` of them at a time, so a batch of small
-sets keeps every core busy. A set counts as made when its meta.json matches the recipe (seed, frames, task, every
-world option); a folder left by an interrupted run (frames.csv, no meta.json) is made again, and a folder holding
-another set is an error unless `--force`, since silently mixing two sets would corrupt every figure read off it.
+Each set is one `uavugv dataset generate` process, `--jobs` of them at a time, the cores shared among them as
+workers (one each at the default two jobs on two cores; both for the one set of `--jobs 1`, which then draws in
+about 0.6 of one worker's time), so a batch of small sets keeps every core busy. A set counts as made when its
+meta.json matches the recipe (seed, frames, task, every world option); a folder left by an interrupted run
+(frames.csv, no meta.json) is made again, and a folder holding another set is an error unless `--force`, since
+silently mixing two sets would corrupt every figure read off it.
 Several `dataset make` at once share the work: each holds a lock on a set while it makes it (the generating process
 holds it too, so a make stopped midway does not free a set still being written), one that finds a set locked goes
 on with the others and comes back to it, and a set another process finished meanwhile is not made again.
@@ -139,8 +141,9 @@ def _images(folder: Path) -> int:
     return n
 
 
-def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True) -> list[str]:
-    """Generate `todo` under `root`, `jobs` processes at a time; returns the names that failed."""
+def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True, workers: int = 1) -> list[str]:
+    """Generate `todo` under `root`, `jobs` processes at a time with `workers` each (a set's pixels do not depend
+    on its worker count); returns the names that failed."""
     root.mkdir(parents=True, exist_ok=True)
     queue = list(todo)
     running: dict[str, tuple[Recipe, subprocess.Popen[bytes], Path, float, Any]] = {}
@@ -163,7 +166,7 @@ def make(todo: list[Recipe], root: Path, jobs: int, progress: bool = True) -> li
             folder = root / r.name
             log = root / f"{r.name}.log"
             cmd = [sys.executable, "-m", "services.cli", "dataset", "generate", "--out", str(folder), *r.args]
-            cmd += ["--workers", "1", "--quiet", "--force"]
+            cmd += ["--workers", str(workers), "--quiet", "--force"]
             with log.open("wb") as f:
                 proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, pass_fds=(lock.fileno(),))
             running[r.name] = (r, proc, log, time.monotonic(), lock)
@@ -246,9 +249,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.jobs < 1:
         print("--jobs must be at least 1", file=sys.stderr)
         return 2
+    workers = max(1, (os.cpu_count() or 1) // a.jobs)
     print(f"{len(chosen) - len(todo)} of {len(chosen)} sets already made; making {len(todo)} "
-          f"({sum(r.frames for r in todo)} frames, {a.jobs} at a time)", file=sys.stderr)  # fmt: skip
-    failed = make(todo, root, a.jobs, progress=not a.quiet)
+          f"({sum(r.frames for r in todo)} frames, {a.jobs} at a time, {workers} worker(s) each)", file=sys.stderr)  # fmt: skip
+    failed = make(todo, root, a.jobs, progress=not a.quiet, workers=workers)
     made = [r.name for r in todo if r.name not in failed]
     other = [r.name for r in chosen if renderer(r, root) not in (None, CARDS_RENDERER)]
     if other:  # the sets are right by their recipe, but the cards' figures come from another renderer's pixels
