@@ -111,6 +111,8 @@ def test_against_an_earlier_report_per_set_and_pooled(
     report = json.loads(capsys.readouterr().out)
     cmp = report["against"]
     assert list(cmp["sets"]) == [a.name]  # b is not in the old report
+    assert cmp["pairs"] == json.loads((tmp_path / "one.json").read_text())["pairs"]  # named on the figure's ticks
+    assert sets._pairs("runs/pairs_p3/heading_pairs.pt") == " + pairs_p3/heading_pairs.pt" and sets._pairs(None) == ""
     assert cmp["sets"][a.name]["now"] == cmp["sets"][a.name]["before"]  # the same model on the same set
     assert cmp["sets"][a.name]["now"]["max_abs_deg"] == report["sets"][0]["max_abs_deg"]
     assert "pooled" not in cmp  # the old report pooled other sets

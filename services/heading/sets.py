@@ -156,7 +156,12 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
         return {**out, "episodes_over_0.5": entry.get("episodes_over_0.5")}  # None in reports from before it
 
     matched, same = compare_sets(report["sets"], old.get("sets", []), pick)
-    out: dict[str, Any] = {"weights": old.get("weights"), "second_pass": old.get("second_pass"), **matched}
+    out: dict[str, Any] = {
+        "weights": old.get("weights"),
+        "pairs": old.get("pairs"),
+        "second_pass": old.get("second_pass"),
+    }
+    out.update(matched)
     if "pooled" in old and same:  # pooled only over the same sets
         out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
     return out
@@ -168,6 +173,11 @@ def _g(value: float | None) -> str:
 
 def _pass(second_pass: bool | None) -> str:
     return "" if second_pass is None else f", second pass {'on' if second_pass else 'off'}"
+
+
+def _pairs(pairs: str | None) -> str:
+    """The splitter a report ran with, by its folder and name (every splitter's file is heading_pairs.pt)."""
+    return f" + {Path(pairs).parent.name}/{Path(pairs).name}" if pairs else ""
 
 
 def draw(report: dict[str, Any], path: Path) -> Path:
@@ -186,13 +196,15 @@ def draw(report: dict[str, Any], path: Path) -> Path:
         xs = [i for i, n in enumerate(names) if n in old]
         if xs:
             was = report["against"]
-            tick = f"before: {Path(str(was.get('weights'))).name}{_pass(was.get('second_pass'))}"
+            tick = (
+                f"before: {Path(str(was.get('weights'))).name}{_pairs(was.get('pairs'))}{_pass(was.get('second_pass'))}"
+            )
             ax.scatter(xs, [old[names[i]]["before"][key] for i in xs], marker="_", s=300, c="k", label=tick)
         ax.axhline(TARGETS[key], color="k", ls="--", lw=1, label=f"target {TARGETS[key]}")
         ax.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
         ax.set_ylabel(f"{label}, deg")
         ax.legend(fontsize=7)
-    fig.suptitle(f"{Path(report['weights']).name}, {report['boxes']} boxes{_pass(report.get('second_pass'))}: all three targets on "
+    fig.suptitle(f"{Path(report['weights']).name}{_pairs(report.get('pairs'))}, {report['boxes']} boxes{_pass(report.get('second_pass'))}:\nall three targets on "
                  f"{report['sets_meeting_all']} of {len(names)} sets", fontsize=9)  # fmt: skip
     return save_figure(fig, path)
 
