@@ -160,8 +160,8 @@ def against(report: dict[str, Any], old: dict[str, Any]) -> dict[str, Any]:
         "weights": old.get("weights"),
         "pairs": old.get("pairs"),
         "second_pass": old.get("second_pass"),
+        **matched,
     }
-    out.update(matched)
     if "pooled" in old and same:  # pooled only over the same sets
         out["pooled"] = {"now": pick(report["pooled"]), "before": pick(old["pooled"])}
     return out
