@@ -79,3 +79,32 @@ def test_train_heading_pairs_writes_a_splitter_and_its_threshold_curve(
     assert summary["train_boxes"] > 0 and summary["width"] == 8
     model = load_splitter(tmp_path / "run" / "heading_pairs.pt")
     assert model.width == 8 and (tmp_path / "run" / "heading_pairs.onnx").exists()
+
+
+def test_hard_pairs_get_more_jittered_unions_and_nothing_else_changes(tmp_path: Path) -> None:
+    import cv2
+
+    from services.heading.dataset import Rows
+    from services.heading.pairs_train import samples
+
+    # frame a (read first, so its random draws are the same either way): an easy pair, side by side, just touching
+    # (union IoU 0.53 with either UGV); frame b: a hard one, one UGV half behind the other (0.67)
+    boxes = {
+        "a.png": [[300, 300, 380, 350], [370, 302, 450, 348]],
+        "b.png": [[100, 100, 200, 160], [150, 104, 250, 156]],
+    }
+    for name in boxes:
+        cv2.imwrite(str(tmp_path / name), np.full((480, 640), 90, np.uint8))
+    image = np.array([n for n, b in boxes.items() for _ in b])
+    n = len(image)
+    rows = Rows(np.arange(n), np.full(n, "train"), image, np.full(n, 640), np.full(n, 480),
+                np.array([b for v in boxes.values() for b in v], float), np.zeros(n), np.zeros(n, bool),
+                np.zeros(n, bool))  # fmt: skip
+
+    def twos(hard: int) -> np.ndarray:
+        s = samples(rows, str(tmp_path), {}, 2, 0.0, np.random.default_rng(0), hard_copies=hard)
+        return s["parts"][s["label"] == 1][:, 0, 0]  # each box of two by its left UGV's left edge
+
+    base, more = twos(0), twos(8)
+    assert (more == 300).sum() == (base == 300).sum()  # the easy pair's copies as they were
+    assert (more == 100).sum() > (base == 100).sum()  # the hard pair's copies more

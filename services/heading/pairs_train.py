@@ -16,8 +16,10 @@ from services.common.cli import positive_int
 from services.heading.crop import crop_box, jitter
 from services.heading.dataset import Rows, image_groups, load_rows
 from services.heading.pairs import PAD, SIZE, PairSplitter, label_boxes, save_splitter, train_splitter
+from services.heading.tracker import iou_matrix
 
 log = logging.getLogger("heading.pairs")
+HARD_UNION = 0.6  # a pair's union this close to one of its UGVs (IoU) is a hard one: one UGV mostly behind the other
 
 
 def unions(truth: np.ndarray) -> np.ndarray:
@@ -47,16 +49,25 @@ def samples(
     copies: int,
     neg_keep: float,
     rng: np.random.Generator,
+    hard_copies: int = 0,
 ) -> dict[str, np.ndarray]:
     """Every frame's labelled boxes: the detector's (`det` True), then `copies` jittered copies of each overlapping
-    pair's union, one of each true box and each true box moved elsewhere; a share `neg_keep` of the synthetic
-    boxes that are not two UGVs is kept."""
+    pair's union (`hard_copies` more of a hard one, see HARD_UNION), one of each true box and each true box moved
+    elsewhere; a share `neg_keep` of the synthetic boxes that are not two UGVs is kept.
+
+    Why the hard ones get more: the detector keeps one box round a pair mostly where one UGV hides most of the
+    other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 found 0.79-0.95 of the jittered unions of
+    its held-back episodes but a third to three fifths of the detector's own (heading HISTORY.md, 39th session)."""
     out: dict[str, list[Any]] = {k: [] for k in ("crop", "inp", "label", "parts", "w", "h", "det", "train")}
     for g in image_groups(rows):
         truth, w, h = rows.xyxy[g], int(rows.width[g[0]]), int(rows.height[g[0]])
         det = np.asarray(dets.get(str(rows.image[g[0]]), []), float).reshape(-1, 5)[:, :4]
         u = unions(truth)
-        synth = [jitter(np.repeat(u, copies, 0), np.full(len(u) * copies, w), np.full(len(u) * copies, h), rng)]
+        n_copies = np.full(len(u), copies)
+        if hard_copies and len(u):
+            n_copies += hard_copies * (iou_matrix(u, truth).max(axis=1) >= HARD_UNION)
+        m = int(n_copies.sum())
+        synth = [jitter(np.repeat(u, n_copies, 0), np.full(m, w), np.full(m, h), rng)]
         synth.append(jitter(truth, np.full(len(truth), w), np.full(len(truth), h), rng))
         synth.append(elsewhere(truth, w, h, rng))
         inp = np.concatenate([det, *synth])
@@ -113,8 +124,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--width", type=positive_int, default=32)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--copies", type=positive_int, default=2, help="jittered copies of each overlapping pair's union")
+    p.add_argument(
+        "--hard-copies",
+        type=int,
+        default=0,
+        help=f"extra jittered copies of each hard pair's union (IoU >= {HARD_UNION} with one of its UGVs)",
+    )
     p.add_argument("--neg-keep", type=float, default=0.3, help="share of the jittered one-UGV boxes kept")
     args = p.parse_args(argv)
+    if args.hard_copies < 0:
+        raise SystemExit("--hard-copies: 0 or more")
     logging.basicConfig(level="INFO", format="%(asctime)s %(name)s %(levelname)s %(message)s")
     dirs = [d for d in args.data.split(",") if d]
     if not dirs:
@@ -124,7 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     for k, d in enumerate(dirs):
         rows = load_rows(d)
         dets = detect_images(d, sorted(set(rows.image.tolist())), args.detector_weights, True)
-        parts.append(samples(rows, d, dets, args.copies, args.neg_keep, np.random.default_rng([args.seed, k])))
+        parts.append(
+            samples(rows, d, dets, args.copies, args.neg_keep, np.random.default_rng([args.seed, k]), args.hard_copies)
+        )
         s = parts[-1]
         log.info("%s: %d boxes, %d of two UGVs (%.0f s)", d, len(s["label"]), int((s["label"] == 1).sum()),
                  time.monotonic() - t0)  # fmt: skip
@@ -135,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                            epochs=args.epochs, lr=args.lr, seed=args.seed, width=args.width)  # fmt: skip
     held = {key: v[~tr & s["det"]] for key, v in s.items()}
     summary = {"model": "heading_pairs", "data": dirs, "epochs": args.epochs, "seed": args.seed, "copies": args.copies,
+               "hard_copies": args.hard_copies,
                "neg_keep": args.neg_keep, "width": args.width, "train_boxes": int(tr.sum()),
                "train_two": int((s["label"][tr] == 1).sum()), "train_s": round(time.monotonic() - t0, 1),
                "val_test_detector_boxes": report(model, held)}  # fmt: skip
