@@ -40,6 +40,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "services.heading.ensemble:main",
         "average crop models as one (heading_crop.pt + .onnx)",
     ),
+    "build heading-pairs-ensemble": (
+        "services.heading.pairs_ensemble:main",
+        "average pair splitters as one (heading_pairs.pt + .onnx)",
+    ),
     "eval collision": ("services.collision.evaluate:eval_main", "collision accuracy/precision/recall/f1/auc"),
     "bench collision": ("services.collision.evaluate:bench_main", "collision inference ms per frame on CPU"),
     "bench heading": ("services.heading.bench:main", "heading service ms per frame, model by model, on CPU"),

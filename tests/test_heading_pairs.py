@@ -22,6 +22,12 @@ def test_labels_come_from_how_the_box_fits_one_ugv_or_a_pair() -> None:
     # a box round a pair that hides one UGV almost wholly behind the other is that one UGV's box: not two
     nested = np.array([[100, 100, 200, 160], [105, 104, 195, 158]], float)
     assert label_boxes(np.array([[100, 100, 200, 160]], float), nested)[0].tolist() == [0]
+    # a pair 13 px apart, whose union fits either UGV at IoU 0.885: neither by default, two when the ceiling on
+    # one UGV's fit is raised (the margin over it still keeps the nested box above one UGV's)
+    deep = np.array([[0, 0, 100, 100], [13, 0, 113, 100]], float)
+    assert label_boxes(np.array([[0, 0, 113, 100]], float), deep)[0].tolist() == [-1]
+    assert label_boxes(np.array([[0, 0, 113, 100]], float), deep, max_single=0.95)[0].tolist() == [1]
+    assert label_boxes(np.array([[100, 100, 200, 160]], float), nested, max_single=0.95)[0].tolist() == [0]
 
 
 def test_the_mirrored_view_swaps_the_parts_and_mirrors_back() -> None:
@@ -108,3 +114,30 @@ def test_hard_pairs_get_more_jittered_unions_and_nothing_else_changes(tmp_path: 
     base, more = twos(0), twos(8)
     assert (more == 300).sum() == (base == 300).sum()  # the easy pair's copies as they were
     assert (more == 100).sum() > (base == 100).sum()  # the hard pair's copies more
+
+
+def test_an_ensemble_of_splitters_is_the_mean_of_their_logits_and_loads_as_one(tmp_path: Path) -> None:
+    import torch
+
+    from services.heading.pairs import load_splitter, save_splitter
+    from services.heading.pairs_ensemble import main
+
+    paths = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        paths.append(save_splitter(PairSplitter(build(8), width=8), tmp_path / f"m{seed}.pt", {}))
+    members = ",".join(str(p) for p in paths)
+    assert main(["--members", members, "--out", str(tmp_path / "ens")]) == 0
+    crops = np.random.default_rng(2).integers(0, 255, (3, 64, 64)).astype(np.uint8)
+    xyxy, size = np.array([[10, 20, 90, 70], [200, 100, 330, 180], [0, 0, 40, 30]], float), np.full(3, 640)
+    logit = [
+        np.log(p / (1 - p)) for p in (load_splitter(m, "torch").predict(crops, xyxy, size, size)[0] for m in paths)
+    ]
+    for backend in ("torch", "onnx"):
+        prob, parts = load_splitter(tmp_path / "ens" / "heading_pairs.pt", backend).predict(crops, xyxy, size, size)
+        np.testing.assert_allclose(prob, 1 / (1 + np.exp(-np.mean(logit, 0))), rtol=1e-4, atol=1e-6)
+        assert parts.shape == (3, 2, 4)
+    with pytest.raises(SystemExit, match="itself an ensemble"):
+        main(["--members", f"{members},{tmp_path / 'ens' / 'heading_pairs.pt'}", "--out", str(tmp_path / "e2")])
+    with pytest.raises(SystemExit, match="at least two"):
+        main(["--members", str(paths[0]), "--out", str(tmp_path / "e3")])

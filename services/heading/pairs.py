@@ -34,9 +34,10 @@ log = logging.getLogger("heading.pairs")
 SIZE = 64
 PAD = 0.3
 THRESHOLD = 0.5  # a box is split when the network gives two UGVs at least this probability
+MAX_SINGLE = 0.85  # a box fitting one UGV this well (IoU) is labelled that UGV's, however well a pair's union fits
 
 
-def label_boxes(inp: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def label_boxes(inp: np.ndarray, truth: np.ndarray, max_single: float = MAX_SINGLE) -> tuple[np.ndarray, np.ndarray]:
     """(M, 4) input boxes against one frame's (K, 4) true boxes -> labels (M,) 1 two UGVs, 0 not two (one UGV, or
     nothing: the detector's false positives must not come out doubled), -1 neither clearly, and (M, 2, 4) the two
     UGVs' boxes, left one first (zeros where the label is not 1)."""
@@ -60,7 +61,7 @@ def label_boxes(inp: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndar
             best_pair[better] = iu[better]
             left, right = (ta, tb) if ta[0] + ta[2] <= tb[0] + tb[2] else (tb, ta)
             parts[better] = np.stack([left, right])
-    two = (best_pair >= 0.7) & (best_pair >= single + 0.1) & (single < 0.85)
+    two = (best_pair >= 0.7) & (best_pair >= single + 0.1) & (single < max_single)
     one = ~two & (((single >= 0.5) & (best_pair < single + 0.05)) | (single < 0.05))
     label[two], label[one] = 1, 0
     parts[~two] = 0.0
@@ -189,8 +190,13 @@ def load_splitter(path: str | Path, backend: str = "auto") -> PairSplitter:
     ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
     if ckpt.get("kind") != "heading_pairs":
         raise ValueError(f"{path}: not a heading pair-splitter checkpoint (kind {ckpt.get('kind')!r})")
-    net = build(int(ckpt["width"]))
-    net.load_state_dict(ckpt["state"])
+    if "ensemble" in ckpt:  # several splitters as one network (pairs_ensemble.py)
+        from services.heading.pairs_ensemble import from_records
+
+        net = from_records(ckpt["ensemble"])
+    else:
+        net = build(int(ckpt["width"]))
+        net.load_state_dict(ckpt["state"])
     model = PairSplitter(net, onnx_session(path, backend), int(ckpt["width"]), float(ckpt["threshold"]))
     model.path = Path(path)
     return model

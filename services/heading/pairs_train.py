@@ -15,7 +15,7 @@ import numpy as np
 from services.common.cli import positive_int
 from services.heading.crop import crop_box, jitter
 from services.heading.dataset import Rows, image_groups, load_rows
-from services.heading.pairs import PAD, SIZE, PairSplitter, label_boxes, save_splitter, train_splitter
+from services.heading.pairs import MAX_SINGLE, PAD, SIZE, PairSplitter, label_boxes, save_splitter, train_splitter
 from services.heading.tracker import iou_matrix
 
 log = logging.getLogger("heading.pairs")
@@ -50,14 +50,16 @@ def samples(
     neg_keep: float,
     rng: np.random.Generator,
     hard_copies: int = 0,
+    max_single: float = MAX_SINGLE,
 ) -> dict[str, np.ndarray]:
     """Every frame's labelled boxes: the detector's (`det` True), then `copies` jittered copies of each overlapping
-    pair's union (`hard_copies` more of a hard one, see HARD_UNION), one of each true box and each true box moved
-    elsewhere; a share `neg_keep` of the synthetic boxes that are not two UGVs is kept.
+        pair's union (`hard_copies` more of a hard one, see HARD_UNION), one of each true box and each true box moved
+        elsewhere; a share `neg_keep` of the synthetic boxes that are not two UGVs is kept. Labels: `label_boxes` with
+    `max_single`.
 
-    Why the hard ones get more: the detector keeps one box round a pair mostly where one UGV hides most of the
-    other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 found 0.79-0.95 of the jittered unions of
-    its held-back episodes but a third to three fifths of the detector's own (heading HISTORY.md, 39th session)."""
+        Why the hard ones get more: the detector keeps one box round a pair mostly where one UGV hides most of the
+        other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 found 0.79-0.95 of the jittered unions of
+        its held-back episodes but a third to three fifths of the detector's own (heading HISTORY.md, 39th session)."""
     out: dict[str, list[Any]] = {k: [] for k in ("crop", "inp", "label", "parts", "w", "h", "det", "train")}
     for g in image_groups(rows):
         truth, w, h = rows.xyxy[g], int(rows.width[g[0]]), int(rows.height[g[0]])
@@ -72,7 +74,7 @@ def samples(
         synth.append(elsewhere(truth, w, h, rng))
         inp = np.concatenate([det, *synth])
         is_det = np.arange(len(inp)) < len(det)
-        label, parts = label_boxes(inp, truth)
+        label, parts = label_boxes(inp, truth, max_single)
         keep = (label == 1) | ((label == 0) & (is_det | (rng.random(len(inp)) < neg_keep)))
         if not keep.any():
             continue
@@ -130,6 +132,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help=f"extra jittered copies of each hard pair's union (IoU >= {HARD_UNION} with one of its UGVs)",
     )
+    p.add_argument(
+        "--max-single",
+        type=float,
+        default=MAX_SINGLE,
+        help="a box fitting one UGV at this IoU or more is labelled that UGV's, not two (label_boxes)",
+    )
     p.add_argument("--neg-keep", type=float, default=0.3, help="share of the jittered one-UGV boxes kept")
     args = p.parse_args(argv)
     if args.hard_copies < 0:
@@ -144,7 +152,16 @@ def main(argv: list[str] | None = None) -> int:
         rows = load_rows(d)
         dets = detect_images(d, sorted(set(rows.image.tolist())), args.detector_weights, True)
         parts.append(
-            samples(rows, d, dets, args.copies, args.neg_keep, np.random.default_rng([args.seed, k]), args.hard_copies)
+            samples(
+                rows,
+                d,
+                dets,
+                args.copies,
+                args.neg_keep,
+                np.random.default_rng([args.seed, k]),
+                args.hard_copies,
+                args.max_single,
+            )
         )
         s = parts[-1]
         log.info("%s: %d boxes, %d of two UGVs (%.0f s)", d, len(s["label"]), int((s["label"] == 1).sum()),
@@ -157,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     held = {key: v[~tr & s["det"]] for key, v in s.items()}
     summary = {"model": "heading_pairs", "data": dirs, "epochs": args.epochs, "seed": args.seed, "copies": args.copies,
                "hard_copies": args.hard_copies,
+               "max_single": args.max_single,
                "neg_keep": args.neg_keep, "width": args.width, "train_boxes": int(tr.sum()),
                "train_two": int((s["label"][tr] == 1).sum()), "train_s": round(time.monotonic() - t0, 1),
                "val_test_detector_boxes": report(model, held)}  # fmt: skip
