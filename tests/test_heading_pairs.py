@@ -28,6 +28,12 @@ def test_labels_come_from_how_the_box_fits_one_ugv_or_a_pair() -> None:
     assert label_boxes(np.array([[0, 0, 113, 100]], float), deep)[0].tolist() == [-1]
     assert label_boxes(np.array([[0, 0, 113, 100]], float), deep, max_single=0.95)[0].tolist() == [1]
     assert label_boxes(np.array([[100, 100, 200, 160]], float), nested, max_single=0.95)[0].tolist() == [0]
+    # tune 68 frame 201's detector box: the pair's union fits it 0.08 better than the nearer UGV (0.94 against 0.86)
+    close = np.array([[368, 328, 559, 477], [380, 334, 608, 487]], float)
+    box = np.array([[364.46, 321.23, 608.08, 488.12]])
+    assert label_boxes(box, close, max_single=0.95)[0].tolist() == [-1]
+    assert label_boxes(box, close, max_single=0.95, margin=0.05)[0].tolist() == [1]
+    assert label_boxes(np.array([[100, 100, 200, 160]], float), nested, 0.95, 0.05)[0].tolist() == [0]
 
 
 def test_the_mirrored_view_swaps_the_parts_and_mirrors_back() -> None:

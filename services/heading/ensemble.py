@@ -105,6 +105,15 @@ def load_ensemble(ckpt: dict[str, Any], path: Path, camera: Any, backend: str) -
     return model
 
 
+def member_paths(text: str) -> list[Path]:
+    """`--members A,B,...` -> the paths, every one there (else SystemExit naming the missing ones)."""
+    paths = [Path(m) for m in text.split(",") if m]
+    missing = [str(m) for m in paths if not m.exists()]
+    if missing:
+        raise SystemExit(f"no such checkpoint: {', '.join(missing)}")
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     from services.heading.crop import load_crop
 
@@ -112,10 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--members", required=True, help="crop checkpoints (heading_crop.pt), comma-separated")
     p.add_argument("--out", required=True, help="folder for heading_crop.pt / .onnx / ensemble.json")
     args = p.parse_args(argv)
-    paths = [Path(m) for m in args.members.split(",") if m]
-    missing = [str(m) for m in paths if not m.exists()]
-    if missing:
-        raise SystemExit(f"no such checkpoint: {', '.join(missing)}")
+    paths = member_paths(args.members)
     try:
         members = [load_crop(m, None, backend="torch") for m in paths]
         sources = [{"path": str(m), "sha256": hashlib.sha256(m.read_bytes()).hexdigest()} for m in paths]

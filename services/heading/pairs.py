@@ -35,9 +35,12 @@ SIZE = 64
 PAD = 0.3
 THRESHOLD = 0.5  # a box is split when the network gives two UGVs at least this probability
 MAX_SINGLE = 0.85  # a box fitting one UGV this well (IoU) is labelled that UGV's, however well a pair's union fits
+MARGIN = 0.1  # how much better (IoU) a pair's union must fit a box than its best single UGV for the box to be two
 
 
-def label_boxes(inp: np.ndarray, truth: np.ndarray, max_single: float = MAX_SINGLE) -> tuple[np.ndarray, np.ndarray]:
+def label_boxes(
+    inp: np.ndarray, truth: np.ndarray, max_single: float = MAX_SINGLE, margin: float = MARGIN
+) -> tuple[np.ndarray, np.ndarray]:
     """(M, 4) input boxes against one frame's (K, 4) true boxes -> labels (M,) 1 two UGVs, 0 not two (one UGV, or
     nothing: the detector's false positives must not come out doubled), -1 neither clearly, and (M, 2, 4) the two
     UGVs' boxes, left one first (zeros where the label is not 1)."""
@@ -61,7 +64,7 @@ def label_boxes(inp: np.ndarray, truth: np.ndarray, max_single: float = MAX_SING
             best_pair[better] = iu[better]
             left, right = (ta, tb) if ta[0] + ta[2] <= tb[0] + tb[2] else (tb, ta)
             parts[better] = np.stack([left, right])
-    two = (best_pair >= 0.7) & (best_pair >= single + 0.1) & (single < max_single)
+    two = (best_pair >= 0.7) & (best_pair >= single + margin) & (single < max_single)
     one = ~two & (((single >= 0.5) & (best_pair < single + 0.05)) | (single < 0.05))
     label[two], label[one] = 1, 0
     parts[~two] = 0.0

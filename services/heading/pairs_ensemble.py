@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from services.heading.crop import export_onnx
+from services.heading.ensemble import member_paths
 from services.heading.pairs import PAD, SIZE, THRESHOLD, build
 
 
@@ -78,10 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--members", required=True, help="splitter checkpoints (heading_pairs.pt), comma-separated")
     p.add_argument("--out", required=True, help="folder for heading_pairs.pt / .onnx / ensemble.json")
     args = p.parse_args(argv)
-    paths = [Path(m) for m in args.members.split(",") if m]
-    missing = [str(m) for m in paths if not m.exists()]
-    if missing:
-        raise SystemExit(f"no such checkpoint: {', '.join(missing)}")
+    paths = member_paths(args.members)
     out = Path(args.out) / "heading_pairs.pt"
     try:
         summary = save_pairs_ensemble(paths, out)

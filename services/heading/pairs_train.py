@@ -15,7 +15,16 @@ import numpy as np
 from services.common.cli import positive_int
 from services.heading.crop import crop_box, jitter
 from services.heading.dataset import Rows, image_groups, load_rows
-from services.heading.pairs import MAX_SINGLE, PAD, SIZE, PairSplitter, label_boxes, save_splitter, train_splitter
+from services.heading.pairs import (
+    MARGIN,
+    MAX_SINGLE,
+    PAD,
+    SIZE,
+    PairSplitter,
+    label_boxes,
+    save_splitter,
+    train_splitter,
+)
 from services.heading.tracker import iou_matrix
 
 log = logging.getLogger("heading.pairs")
@@ -51,11 +60,12 @@ def samples(
     rng: np.random.Generator,
     hard_copies: int = 0,
     max_single: float = MAX_SINGLE,
+    margin: float = MARGIN,
 ) -> dict[str, np.ndarray]:
     """Every frame's labelled boxes: the detector's (`det` True), then `copies` jittered copies of each overlapping
         pair's union (`hard_copies` more of a hard one, see HARD_UNION), one of each true box and each true box moved
         elsewhere; a share `neg_keep` of the synthetic boxes that are not two UGVs is kept. Labels: `label_boxes` with
-    `max_single`.
+    `max_single` and `margin`.
 
         Why the hard ones get more: the detector keeps one box round a pair mostly where one UGV hides most of the
         other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 found 0.79-0.95 of the jittered unions of
@@ -74,7 +84,7 @@ def samples(
         synth.append(elsewhere(truth, w, h, rng))
         inp = np.concatenate([det, *synth])
         is_det = np.arange(len(inp)) < len(det)
-        label, parts = label_boxes(inp, truth, max_single)
+        label, parts = label_boxes(inp, truth, max_single, margin)
         keep = (label == 1) | ((label == 0) & (is_det | (rng.random(len(inp)) < neg_keep)))
         if not keep.any():
             continue
@@ -138,6 +148,12 @@ def main(argv: list[str] | None = None) -> int:
         default=MAX_SINGLE,
         help="a box fitting one UGV at this IoU or more is labelled that UGV's, not two (label_boxes)",
     )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=MARGIN,
+        help="how much better a pair's union must fit a box than one UGV for the box to be two (label_boxes)",
+    )
     p.add_argument("--neg-keep", type=float, default=0.3, help="share of the jittered one-UGV boxes kept")
     args = p.parse_args(argv)
     if args.hard_copies < 0:
@@ -161,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
                 np.random.default_rng([args.seed, k]),
                 args.hard_copies,
                 args.max_single,
+                args.margin,
             )
         )
         s = parts[-1]
@@ -175,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = {"model": "heading_pairs", "data": dirs, "epochs": args.epochs, "seed": args.seed, "copies": args.copies,
                "hard_copies": args.hard_copies,
                "max_single": args.max_single,
+               "margin": args.margin,
                "neg_keep": args.neg_keep, "width": args.width, "train_boxes": int(tr.sum()),
                "train_two": int((s["label"][tr] == 1).sum()), "train_s": round(time.monotonic() - t0, 1),
                "val_test_detector_boxes": report(model, held)}  # fmt: skip
