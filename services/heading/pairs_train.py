@@ -12,7 +12,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from services.common.cli import positive_int
+from services.common.cli import positive_int, unit_interval
 from services.heading.crop import crop_box, jitter
 from services.heading.dataset import Rows, image_groups, load_rows
 from services.heading.pairs import (
@@ -63,13 +63,14 @@ def samples(
     margin: float = MARGIN,
 ) -> dict[str, np.ndarray]:
     """Every frame's labelled boxes: the detector's (`det` True), then `copies` jittered copies of each overlapping
-        pair's union (`hard_copies` more of a hard one, see HARD_UNION), one of each true box and each true box moved
-        elsewhere; a share `neg_keep` of the synthetic boxes that are not two UGVs is kept. Labels: `label_boxes` with
+    pair's union (`hard_copies` more of a hard one, see HARD_UNION), one of each true box and each true box moved
+    elsewhere; a share `neg_keep` of the synthetic boxes that are not two UGVs is kept. Labels: `label_boxes` with
     `max_single` and `margin`.
 
-        Why the hard ones get more: the detector keeps one box round a pair mostly where one UGV hides most of the
-        other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 found 0.79-0.95 of the jittered unions of
-        its held-back episodes but a third to three fifths of the detector's own (heading HISTORY.md, 39th session)."""
+    Why hard ones may get more: the detector keeps one box round a pair mostly where one UGV hides most of the
+    other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 finds 0.79-0.95 of the jittered unions of its
+    held-back episodes but a third to three fifths of the detector's own. More of them raise that recall (0.41 ->
+    0.52) but scored no better on the tuning sets (heading HISTORY.md, thirty-ninth session), so the default is 0."""
     out: dict[str, list[Any]] = {k: [] for k in ("crop", "inp", "label", "parts", "w", "h", "det", "train")}
     for g in image_groups(rows):
         truth, w, h = rows.xyxy[g], int(rows.width[g[0]]), int(rows.height[g[0]])
@@ -144,13 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--max-single",
-        type=float,
+        type=unit_interval,
         default=MAX_SINGLE,
         help="a box fitting one UGV at this IoU or more is labelled that UGV's, not two (label_boxes)",
     )
     p.add_argument(
         "--margin",
-        type=float,
+        type=unit_interval,
         default=MARGIN,
         help="how much better a pair's union must fit a box than one UGV for the box to be two (label_boxes)",
     )
