@@ -69,8 +69,8 @@ def samples(
 
     Why hard ones may get more: the detector keeps one box round a pair mostly where one UGV hides most of the
     other, so its boxes of two lie 0.6-0.85 IoU from one UGV, where p3 finds 0.79-0.95 of the jittered unions of its
-    held-back episodes but a third to three fifths of the detector's own. More of them raise that recall (0.41 ->
-    0.52) but scored no better on the tuning sets (heading HISTORY.md, thirty-ninth session), so the default is 0."""
+    held-back episodes but a third to three fifths of the detector's own. More of them moved that recall by no more
+    than a seed does and scored no better on the tuning sets (heading HISTORY.md, thirty-ninth session): default 0."""
     out: dict[str, list[Any]] = {k: [] for k in ("crop", "inp", "label", "parts", "w", "h", "det", "train")}
     for g in image_groups(rows):
         truth, w, h = rows.xyxy[g], int(rows.width[g[0]]), int(rows.height[g[0]])
