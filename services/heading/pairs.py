@@ -186,20 +186,34 @@ def save_splitter(model: PairSplitter, path: str | Path, metrics: dict[str, Any]
     return Path(path)
 
 
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A splitter checkpoint's dict (one splitter's, or an ensemble's: pairs_ensemble.py); ValueError if not one."""
+    import torch
+
+    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    if ckpt.get("kind") != "heading_pairs":
+        raise ValueError(f"{path}: not a heading pair-splitter checkpoint (kind {ckpt.get('kind')!r})")
+    return ckpt
+
+
+def rebuild(record: dict[str, Any]) -> Any:
+    """One splitter's network from its `state` and `width` (a checkpoint, or one member of an ensemble)."""
+    net = build(int(record["width"]))
+    net.load_state_dict(record["state"])
+    return net
+
+
 def load_splitter(path: str | Path, backend: str = "auto") -> PairSplitter:
     import torch
 
     torch.set_num_threads(1)
-    ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
-    if ckpt.get("kind") != "heading_pairs":
-        raise ValueError(f"{path}: not a heading pair-splitter checkpoint (kind {ckpt.get('kind')!r})")
+    ckpt = read_checkpoint(path)
     if "ensemble" in ckpt:  # several splitters as one network (pairs_ensemble.py)
         from services.heading.pairs_ensemble import from_records
 
         net = from_records(ckpt["ensemble"])
     else:
-        net = build(int(ckpt["width"]))
-        net.load_state_dict(ckpt["state"])
+        net = rebuild(ckpt)
     model = PairSplitter(net, onnx_session(path, backend), int(ckpt["width"]), float(ckpt["threshold"]))
     model.path = Path(path)
     return model

@@ -19,7 +19,7 @@ from typing import Any
 
 from services.heading.crop import export_onnx
 from services.heading.ensemble import member_paths
-from services.heading.pairs import PAD, SIZE, THRESHOLD, build
+from services.heading.pairs import PAD, SIZE, THRESHOLD, read_checkpoint, rebuild
 
 
 def mean_net(nets: list[Any]) -> Any:
@@ -39,12 +39,7 @@ def mean_net(nets: list[Any]) -> Any:
 
 def from_records(records: list[dict[str, Any]]) -> Any:
     """The mean network of members saved as {"state", "width"}."""
-    nets = []
-    for record in records:
-        net = build(int(record["width"]))
-        net.load_state_dict(record["state"])
-        nets.append(net)
-    return mean_net(nets)
+    return mean_net([rebuild(record) for record in records])
 
 
 def save_pairs_ensemble(paths: list[Path], out: Path) -> dict[str, Any]:
@@ -55,9 +50,7 @@ def save_pairs_ensemble(paths: list[Path], out: Path) -> dict[str, Any]:
         raise ValueError("an ensemble needs at least two members")
     records, sources = [], []
     for path in paths:
-        ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
-        if ckpt.get("kind") != "heading_pairs":
-            raise ValueError(f"{path}: not a heading pair-splitter checkpoint (kind {ckpt.get('kind')!r})")
+        ckpt = read_checkpoint(path)
         if "ensemble" in ckpt:
             raise ValueError(f"{path} is itself an ensemble: list its members instead")
         if (ckpt["size"], ckpt["pad"]) != (SIZE, PAD):
