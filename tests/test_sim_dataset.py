@@ -212,3 +212,13 @@ def test_amodal_sets_label_the_whole_ugv_and_keep_the_visible_box(tmp_path: Path
             abs(float(ln.split()[1]) - want[0]) < 1e-5 and abs(float(ln.split()[2]) - want[1]) < 1e-5
             for ln in label.read_text().splitlines()
         )
+
+
+def test_ugv_path_clear_option_reaches_the_world_config() -> None:
+    from services.sim.dataset import build_config, parser
+
+    base = ["--out", "x", "--frames", "1"]
+    assert build_config(parser().parse_args(base)).ugv_path_clear_s == 0.0  # old recipes keep their draws
+    assert build_config(parser().parse_args(base + ["--ugv-path-clear", "4"])).ugv_path_clear_s == 4.0
+    with pytest.raises(SystemExit, match="ugv-path-clear"):
+        build_config(parser().parse_args(base + ["--ugv-path-clear", "-1"]))

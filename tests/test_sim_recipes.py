@@ -25,16 +25,21 @@ def test_committed_recipes_parse_and_hold_the_cards_sets() -> None:
     # The first held-out set as the heading card gives it (seed 23, 800 frames, the paper's lab at 640).
     assert all_sets["heading_ho"].args == ["--frames", "800", "--seed", "23", "--imgsz", "640"]
     assert len(select(all_sets, ["@collision-heldout"])) == 6 and len(select(all_sets, ["@landing-train"])) == 4
-    # Two recipes of one task may share a seed only as twins: the same frames labelled two ways (`--amodal`), both
-    # on the same side of the train/test line. Any other shared seed would put the same frames in two sets.
+    # Two recipes of one task may share a seed only as twins: the same frames labelled two ways (`--amodal`), or
+    # drawn again where UGVs met (`--ugv-path-clear`), both on the same side of the train/test line. Any other
+    # shared seed would put the same frames in two sets.
     by_seed: dict[tuple[str, str], list[recipes.Recipe]] = {}
     for r in all_sets.values():
         by_seed.setdefault((_opt(r.args, "--task", "detection"), _opt(r.args, "--seed", "0")), []).append(r)
     for key, group in by_seed.items():
-        frames = {tuple(a for a in r.args if a != "--amodal") for r in group}
+        frames = {tuple(a for a in _without(r.args, "--ugv-path-clear") if a != "--amodal") for r in group}
         roles = {any("test" in t or "heldout" in t or "tune" in t for t in r.tags) for r in group}
         assert len(frames) == 1 and len(roles) == 1, f"recipes {[r.name for r in group]} share {key}: sets overlap"
     assert any(len(g) == 2 for g in by_seed.values())  # the amodal twins are there
+
+
+def _without(args: list[str], flag: str) -> list[str]:
+    return args[: args.index(flag)] + args[args.index(flag) + 2 :] if flag in args else args
 
 
 def _opt(args: list[str], flag: str, default: str) -> str:
@@ -82,6 +87,12 @@ def test_make_generates_keeps_remakes_and_refuses(tmp_path: Path, capsys: pytest
     assert recipes.main(argv) == 0 and (root / "tiny" / "frames.csv").read_bytes() == first
 
     meta = json.loads((root / "tiny" / "meta.json").read_text())
+    # A set drawn before a scene option existed is the set the option's default draws; another value is not.
+    old = {k: v for k, v in meta["config"].items() if k != "ugv_path_clear_s"}
+    (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "config": old}))
+    assert state(tiny, root) == "made"
+    (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "config": {**old, "ugv_path_clear_s": 4.0}}))
+    assert state(tiny, root) == "differs"
     (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "seed": 99}))
     assert state(tiny, root) == "differs"
     assert recipes.main(argv) == 2

@@ -40,3 +40,34 @@ def test_path_points_follow_the_trajectory() -> None:
     pts = path_points(Trajectory(kind="straight", x=1.0, y=2.0, yaw=math.pi / 2, speed=0.5), 4.0)
     np.testing.assert_allclose(pts[0], [1.0, 2.0])
     np.testing.assert_allclose(pts[-1], [1.0, 4.0], atol=1e-6)
+
+
+def _ugvs_overlap(scene, duration_s: float) -> bool:  # type: ignore[no-untyped-def]
+    from services.sim.footprints import overlap, path_poses
+
+    poses = [path_poses(tr, duration_s) for tr in scene.ugvs]
+    return any(overlap(poses[i], poses[j]).any() for i in range(len(poses)) for j in range(i + 1, len(poses)))
+
+
+def test_ugvs_keep_clear_of_each_other_when_asked() -> None:
+    base = WorldConfig(ugv_count=(3, 3), ugv_pair_share=0.5)
+    clear = msgspec.structs.replace(base, ugv_path_clear_s=4.0)
+    before = [sample_scene(base, np.random.default_rng([s, 1]), s) for s in range(60)]
+    after = [sample_scene(clear, np.random.default_rng([s, 1]), s) for s in range(60)]
+    assert sum(_ugvs_overlap(sc, 4.0) for sc in before) >= 3  # without it some drive through each other
+    assert not any(_ugvs_overlap(sc, 4.0) for sc in after)
+    assert sum(len(sc.ugvs) for sc in after) > 0.9 * sum(len(sc.ugvs) for sc in before)
+    # A scene that was clear already is drawn the same either way, so old seeds mostly replay.
+    same = sum(a == b for a, b in zip(before, after, strict=True) if not _ugvs_overlap(a, 4.0))
+    assert same >= 0.8 * sum(not _ugvs_overlap(a, 4.0) for a in before)
+
+
+def test_footprint_overlap_matches_hand_cases() -> None:
+    from services.sim.footprints import overlap
+
+    a = np.array([[0.0, 0.0, 0.0]] * 4)
+    # Side by side 0.70 m apart (the Husky is 0.692 m wide): clear; 0.68 m: touching wheels; in line at 1.0 m
+    # (1.01 m long): overlapping bumpers; the second one turned 90 deg at 0.86 m in line: clear.
+    b = np.array([[0.0, 0.70, 0.0], [0.0, 0.68, 0.0], [1.0, 0.0, 0.0], [0.86, 0.0, math.pi / 2]])
+    assert overlap(a, b).tolist() == [False, True, True, False]
+    assert overlap(a[:1], b[:1], margin=0.01).tolist() == [True]

@@ -53,6 +53,11 @@ class WorldConfig(msgspec.Struct, frozen=True, kw_only=True):
     # and would drive straight through an obstacle in their way, carrying a landing UAV into it; real ones stop
     # or steer round. The closed-loop eval sets its trial length here.
     obstacle_path_clear_s: float = 0.0
+    # Seconds from the start for which the UGVs' footprints keep clear of each other (scene.sample_ugvs; 0: only
+    # their start points keep 1.4 m apart). Kinematic UGVs drive through each other otherwise, one Husky's body
+    # inside another's, a view no real lab gives. The detection task's episodes last 4 s. 0 draws exactly the
+    # original scenes (old seeds replay).
+    ugv_path_clear_s: float = 0.0
     ugv_speed_mps: tuple[float, float] = (0.2, 1.0)
     trajectories: tuple[TrajectoryKind, ...] = TRAJECTORY_KINDS
     light_gain: tuple[float, float] = (0.75, 1.25)  # image brightness multiplier

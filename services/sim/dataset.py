@@ -69,6 +69,10 @@ def build_config(a: argparse.Namespace) -> WorldConfig:
         if not 0.0 <= a.obstacle_screens <= 1.0:
             raise SystemExit(f"--obstacle-screens {a.obstacle_screens}: want a share between 0 and 1")
         over["obstacle_screen_share"] = a.obstacle_screens
+    if a.ugv_path_clear is not None:
+        if a.ugv_path_clear < 0:
+            raise SystemExit(f"--ugv-path-clear {a.ugv_path_clear}: want seconds >= 0")
+        over["ugv_path_clear_s"] = a.ugv_path_clear
     if a.uav_pose:
         over["uav_pose"] = a.uav_pose
     if a.pitch_range:
@@ -270,6 +274,14 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SHARE",
         help="share of obstacles placed in front of a UGV on the camera's line of sight, hiding part of it (0)",
+    )
+    p.add_argument(
+        "--ugv-path-clear",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="UGVs keep their footprints clear of each other for this long (0: they may drive through each other; "
+        "a detection episode lasts episode-frames / fps, 4 s)",
     )
     p.add_argument(
         "--amodal",

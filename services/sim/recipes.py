@@ -100,7 +100,18 @@ def state(recipe: Recipe, root: Path) -> str:
         return "partial" if (folder / "frames.csv").exists() else "missing"
     meta = json.loads(meta_path.read_text())
     want = expected_meta(recipe)
+    if isinstance(meta.get("config"), dict):
+        meta["config"] = {**_added_since(meta["config"]), **meta["config"]}
     return "made" if all(meta.get(k) == v for k, v in want.items()) else "differs"
+
+
+def _added_since(config: dict[str, Any]) -> dict[str, Any]:
+    """World options a set's meta.json predates, at their defaults: a set drawn before an option existed is the
+    set the option's default draws (each new scene option leaves the old draws alone at its default)."""
+    from services.sim.config import WorldConfig
+
+    defaults = json.loads(json.dumps(msgspec.to_builtins(WorldConfig())))
+    return {k: v for k, v in defaults.items() if k not in config}
 
 
 CARDS_RENDERER = "egl"  # what drew every set the model cards report (meta.json); tiny draws other pixels

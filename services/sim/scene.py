@@ -9,13 +9,14 @@ import numpy as np
 
 from services.sim.bodies import HUSKY_HALF_M
 from services.sim.config import Lighting, Obstacle, Scene, Trajectory, WorldConfig
+from services.sim.footprints import path_poses, paths_clear
 from services.sim.geometry import focal_px, ground_distance_range
-from services.sim.trajectory import UnicycleState
 from services.sim.trajectory import sample as sample_trajectory
 
 N_FLOORS = 12
 MIN_GAP_M = 1.4  # between UGV starts, and between a UGV start and an obstacle
 PATH_MARGIN_M = 0.15  # between a UGV's footprint circle and an obstacle's, anywhere along the UGV's path
+UGV_CLEAR_MARGIN_M = 0.05  # around each Husky's footprint rectangle, when UGVs keep clear of each other
 
 
 def view_origin(cfg: WorldConfig, uav: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -58,16 +59,44 @@ def sample_ugvs(
     origin = view_origin(cfg, uav)
     dist = view_distances(cfg, uav[2], pitch_deg)
     out: list[Trajectory] = []
+    clear_s = cfg.ugv_path_clear_s
+    poses: list[np.ndarray] = []  # the accepted UGVs' paths, when they must keep clear of each other
+
+    def keep(tr: Trajectory) -> None:
+        out.append(tr)
+        if clear_s > 0:
+            poses.append(path_poses(tr, clear_s))
+
     for _ in range(count):
         if out and cfg.ugv_pair_share > 0 and rng.random() < cfg.ugv_pair_share:
-            out.append(_pair_of(out[int(rng.integers(len(out)))], origin, rng))
-            continue
+            partner = out[int(rng.integers(len(out)))]
+            if clear_s <= 0:
+                keep(_pair_of(partner, origin, rng))
+                continue
+            pair = next(
+                (
+                    tr
+                    for tr in (_pair_of(partner, origin, rng) for _ in range(30))
+                    if paths_clear(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
+                ),
+                None,
+            )
+            if pair is not None:
+                keep(pair)
+                continue
+        placed: Trajectory | None = None
         for _try in range(30):
             kind = cfg.trajectories[int(rng.integers(len(cfg.trajectories)))]
             tr = sample_trajectory(rng, kind, origin, half_hfov(cfg), dist, cfg.ugv_speed_mps)
-            if _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M):
+            if _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M) and (
+                clear_s <= 0 or paths_clear(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
+            ):
+                placed = tr
                 break
-        out.append(tr)
+        if clear_s <= 0:
+            keep(tr)  # the original draw: the last try, far enough or not
+        elif placed is not None:
+            keep(placed)  # with clear paths asked for, a UGV that finds none in 30 tries is left out
     return tuple(out)
 
 
@@ -83,12 +112,7 @@ def _pair_of(partner: Trajectory, origin: tuple[float, float, float], rng: np.ra
 
 def path_points(tr: Trajectory, duration_s: float, dt: float = 0.1) -> np.ndarray:
     """(N, 2) ground positions of a trajectory over `duration_s`, the world's integration at a coarser step."""
-    state, pts, t = UnicycleState(tr), [(tr.x, tr.y)], 0.0
-    while t < duration_s:
-        state.advance(t, dt)
-        t += dt
-        pts.append((state.x, state.y))
-    return np.asarray(pts)
+    return path_poses(tr, duration_s, dt)[:, :2]
 
 
 def _obstacle_at(rng: np.random.Generator, x: float, y: float) -> Obstacle:
