@@ -17,6 +17,7 @@ N_FLOORS = 12
 MIN_GAP_M = 1.4  # between UGV starts, and between a UGV start and an obstacle
 PATH_MARGIN_M = 0.15  # between a UGV's footprint circle and an obstacle's, anywhere along the UGV's path
 UGV_CLEAR_MARGIN_M = 0.05  # around each Husky's footprint rectangle, when UGVs keep clear of each other
+UGV_CLEAR_TRIES = 200  # draws for a UGV whose path must keep clear of the others' (else it is left out)
 
 
 def view_origin(cfg: WorldConfig, uav: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -62,6 +63,13 @@ def sample_ugvs(
     clear_s = cfg.ugv_path_clear_s
     poses: list[np.ndarray] = []  # the accepted UGVs' paths, when they must keep clear of each other
 
+    # Clear paths are rarer than far-apart starts at close range: more tries keep the UGV count near the
+    # original's (a clear scene's draws are the same either way: its first far-enough try is clear).
+    tries = 30 if clear_s <= 0 else UGV_CLEAR_TRIES
+
+    def clear(tr: Trajectory) -> bool:
+        return paths_clear(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
+
     def keep(tr: Trajectory) -> None:
         out.append(tr)
         if clear_s > 0:
@@ -73,30 +81,21 @@ def sample_ugvs(
             if clear_s <= 0:
                 keep(_pair_of(partner, origin, rng))
                 continue
-            pair = next(
-                (
-                    tr
-                    for tr in (_pair_of(partner, origin, rng) for _ in range(30))
-                    if paths_clear(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
-                ),
-                None,
-            )
+            pair = next((tr for tr in (_pair_of(partner, origin, rng) for _ in range(tries)) if clear(tr)), None)
             if pair is not None:
                 keep(pair)
                 continue
         placed: Trajectory | None = None
-        for _try in range(30):
+        for _try in range(tries):
             kind = cfg.trajectories[int(rng.integers(len(cfg.trajectories)))]
             tr = sample_trajectory(rng, kind, origin, half_hfov(cfg), dist, cfg.ugv_speed_mps)
-            if _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M) and (
-                clear_s <= 0 or paths_clear(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
-            ):
+            if _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M) and (clear_s <= 0 or clear(tr)):
                 placed = tr
                 break
         if clear_s <= 0:
             keep(tr)  # the original draw: the last try, far enough or not
         elif placed is not None:
-            keep(placed)  # with clear paths asked for, a UGV that finds none in 30 tries is left out
+            keep(placed)  # with clear paths asked for, a UGV that finds none in its tries is left out
     return tuple(out)
 
 
