@@ -382,6 +382,10 @@ def test_detector_boxes_with_and_without_the_second_pass(tmp_path: Path, monkeyp
     # at a threshold no box reaches: its own cache, every box as the detector gave it
     never = detector_adapter.detect_images(data, images, None, False, str(always), pairs_threshold=1.0)
     assert len(list((tmp_path / "cache").glob("*.json"))) == 4 and never == first
+    # a set drawn again into the same folder (other labels) does not meet the old set's boxes
+    (data / "frames.csv").write_text((data / "frames.csv").read_text() + "\n")
+    detector_adapter.detect_images(data, images, None, second_pass=False)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 5
 
 
 def test_eval_defaults_to_what_the_service_runs() -> None:

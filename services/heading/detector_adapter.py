@@ -49,8 +49,11 @@ def detect_images(
     det = Detector(weights, refine=DEFAULT_REFINE if second_pass else None, tta=s.tta, merge_iou=s.merge_iou)
     # The weights' content, not only their path: new weights exported over the shipped file must not meet old boxes.
     digest = hashlib.sha1(Path(det.weights).read_bytes()).hexdigest()
+    # And the set's labels' content: a set drawn again into the same folder (a changed recipe) must not meet
+    # the old set's boxes either.
+    labels = hashlib.sha1((Path(data_dir) / "frames.csv").read_bytes()).hexdigest()
     key = hashlib.sha1(
-        f"{Path(data_dir).resolve()}|{digest}|{det.refine}|{det.split}|{len(images)}{_options(det)}".encode()
+        f"{Path(data_dir).resolve()}|{labels}|{digest}|{det.refine}|{det.split}|{len(images)}{_options(det)}".encode()
     ).hexdigest()[:16]
 
     def detected() -> dict[str, list[list[float]]]:
