@@ -121,3 +121,13 @@ def test_lockstep_over_zenoh(router: str) -> None:
     assert [f.header.seq for f in frames] == [0, 1, 2]
     assert frames[0].intrinsics is not None and frames[0].intrinsics.cx == 24.0
     assert mocap and any(b.body == "uav" for b in mocap[0].bodies)
+
+
+def test_live_lab_scenes_keep_ugv_paths_clear_unless_asked_not_to() -> None:
+    from services.sim.main import world_config
+    from services.sim.settings import SimSettings
+
+    cfg = world_config(SimSettings())
+    assert cfg.obstacle_path_clear_s == cfg.ugv_path_clear_s == 60.0
+    old = world_config(SimSettings(path_clear_s=0.0))
+    assert old.obstacle_path_clear_s == old.ugv_path_clear_s == 0.0

@@ -38,6 +38,7 @@ def world_config(s: SimSettings) -> WorldConfig:
         ugv_count=ugvs, max_ugvs=max(base.max_ugvs, ugvs[1]), obstacle_count=_range(s.obstacles),
         uav_start=(s.uav_x, s.uav_y, s.uav_z, s.uav_yaw_deg), c1_pitch_deg=(s.pitch_deg, s.pitch_deg),
         mocap_noise_m=s.mocap_noise_m, ugv_speed_mps=_frange(s.ugv_speed),
+        obstacle_path_clear_s=s.path_clear_s, ugv_path_clear_s=s.path_clear_s,
     )  # fmt: skip
 
 

@@ -36,6 +36,9 @@ class SimSettings(NodeSettings, kw_only=True, forbid_unknown_fields=True):
     uav_yaw_deg: Annotated[float, Meta(ge=-180.0, le=180.0)] = 0.0
     ugv_speed: Annotated[str, Meta(pattern=r"^\d+(\.\d+)?(-\d+(\.\d+)?)?$")] = "0.2-1.0"  # m/s range
     respawn_s: Annotated[float, Meta(ge=0.0)] = 0.0  # >0: a new scene (next seed) every this many sim seconds
+    # No UGV drives through an obstacle or another UGV within this many sim seconds of a scene's start (0: scenes
+    # drawn as before this option; the closed-loop trials clear their 45 s the same way).
+    path_clear_s: Annotated[float, Meta(ge=0.0, le=600.0)] = 60.0
     mocap_noise_m: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
     max_frames: Annotated[int, Meta(ge=0)] = 0  # 0: no limit
     duration_s: Annotated[float, Meta(ge=0.0)] = 0.0  # 0: until stopped
