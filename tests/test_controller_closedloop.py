@@ -90,3 +90,10 @@ def test_closed_loop_over_zenoh_matches_inproc(capsys: pytest.CaptureFixture[str
     assert zenoh["transport"] == "zenoh" and zenoh["success_rate"] == 1.0
     assert zenoh["outcomes"] == inproc["outcomes"]
     assert zenoh["alignment_mae_deg"] == pytest.approx(inproc["alignment_mae_deg"], abs=0.05)
+
+
+def test_trial_scenes_keep_ugvs_clear_of_obstacles_and_of_each_other_for_the_trial() -> None:
+    tc = cl.TrialConfig(max_time_s=30.0)
+    cfg = cl.world_config(tc, 7)
+    assert cfg.seed == 7
+    assert cfg.obstacle_path_clear_s == cfg.ugv_path_clear_s == 30.0

@@ -74,12 +74,12 @@ class Trial:
     latency_ms: list[float] = field(default_factory=list, repr=False)
 
 
-def make_world(tc: TrialConfig, seed: int) -> Any:
+def world_config(tc: TrialConfig, seed: int) -> Any:
+    """The lab the trials fly in: one world, a scene drawn per trial."""
     from services.sim.config import CameraConfig, WorldConfig, default_c2
-    from services.sim.world import World
 
     c2 = msgspec.structs.replace(default_c2(), width=tc.c2_size, height=tc.c2_size)
-    cfg = WorldConfig(
+    return WorldConfig(
         seed=seed,
         renderer=tc.renderer,
         c1=CameraConfig(width=tc.c1_size, height=tc.c1_size),
@@ -88,8 +88,14 @@ def make_world(tc: TrialConfig, seed: int) -> Any:
         ugv_count=tc.ugv_count,
         obstacle_count=tc.obstacle_count,
         obstacle_path_clear_s=tc.max_time_s,  # no UGV drives through an obstacle within a trial
+        ugv_path_clear_s=tc.max_time_s,  # nor through another UGV
     )
-    return World(cfg)
+
+
+def make_world(tc: TrialConfig, seed: int) -> Any:
+    from services.sim.world import World
+
+    return World(world_config(tc, seed))
 
 
 def new_scene(world: Any, tc: TrialConfig, seed: int) -> Any:
