@@ -43,8 +43,8 @@ def overlap(a: np.ndarray, b: np.ndarray, half: tuple[float, float] = HUSKY_HALF
     return ~apart
 
 
-def paths_clear(tr: Trajectory, others: list[np.ndarray], duration_s: float, margin: float) -> bool:
-    """True when `tr`'s footprint keeps clear of every pose array in `others` (from `path_poses` with the same
-    duration) for `duration_s`."""
+def clear_path(tr: Trajectory, others: list[np.ndarray], duration_s: float, margin: float) -> np.ndarray | None:
+    """`tr`'s poses over `duration_s` (`path_poses`) when its footprint keeps clear of every pose array in `others`
+    (the same duration) all along, else None; the caller keeps the poses of the paths it accepts."""
     mine = path_poses(tr, duration_s)
-    return not any(bool(overlap(mine, p, margin=margin).any()) for p in others)
+    return None if any(bool(overlap(mine, p, margin=margin).any()) for p in others) else mine

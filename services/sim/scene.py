@@ -9,7 +9,7 @@ import numpy as np
 
 from services.sim.bodies import HUSKY_HALF_M
 from services.sim.config import Lighting, Obstacle, Scene, Trajectory, WorldConfig
-from services.sim.footprints import path_poses, paths_clear
+from services.sim.footprints import clear_path, path_poses
 from services.sim.geometry import focal_px, ground_distance_range
 from services.sim.trajectory import sample as sample_trajectory
 
@@ -67,35 +67,39 @@ def sample_ugvs(
     # original's (a clear scene's draws are the same either way: its first far-enough try is clear).
     tries = 30 if clear_s <= 0 else UGV_CLEAR_TRIES
 
-    def clear(tr: Trajectory) -> bool:
-        return paths_clear(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
-
-    def keep(tr: Trajectory) -> None:
-        out.append(tr)
-        if clear_s > 0:
-            poses.append(path_poses(tr, clear_s))
+    def clear(tr: Trajectory) -> np.ndarray | None:  # its path's poses when it keeps clear of the others'
+        return clear_path(tr, poses, clear_s, UGV_CLEAR_MARGIN_M)
 
     for _ in range(count):
         if out and cfg.ugv_pair_share > 0 and rng.random() < cfg.ugv_pair_share:
             partner = out[int(rng.integers(len(out)))]
             if clear_s <= 0:
-                keep(_pair_of(partner, origin, rng))
+                out.append(_pair_of(partner, origin, rng))
                 continue
-            pair = next((tr for tr in (_pair_of(partner, origin, rng) for _ in range(tries)) if clear(tr)), None)
-            if pair is not None:
-                keep(pair)
+            for _try in range(tries):
+                pair = _pair_of(partner, origin, rng)
+                if (mine := clear(pair)) is not None:
+                    break
+            if mine is not None:
+                out.append(pair)
+                poses.append(mine)
                 continue
-        placed: Trajectory | None = None
+        placed: tuple[Trajectory, np.ndarray] | None = None  # with its path's poses
         for _try in range(tries):
             kind = cfg.trajectories[int(rng.integers(len(cfg.trajectories)))]
             tr = sample_trajectory(rng, kind, origin, half_hfov(cfg), dist, cfg.ugv_speed_mps)
-            if _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M) and (clear_s <= 0 or clear(tr)):
-                placed = tr
+            if not _far_enough(tr.x, tr.y, [(t.x, t.y) for t in out], MIN_GAP_M):
+                continue
+            if clear_s <= 0:
+                break
+            if (mine := clear(tr)) is not None:
+                placed = tr, mine
                 break
         if clear_s <= 0:
-            keep(tr)  # the original draw: the last try, far enough or not
-        elif placed is not None:
-            keep(placed)  # with clear paths asked for, a UGV that finds none in its tries is left out
+            out.append(tr)  # the original draw: the last try, far enough or not
+        elif placed is not None:  # with clear paths asked for, a UGV that finds none in its tries is left out
+            out.append(placed[0])
+            poses.append(placed[1])
     return tuple(out)
 
 
