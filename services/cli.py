@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "dataset show": ("services.sim.show:main", "contact-sheet PNG of random frames with boxes and labels"),
     "dataset ingest": ("services.sim.ingest:main", "real lab: frames + VICON CSV + YOLO labels to our layout"),
     "dataset filter": ("services.sim.filters:main", "drop blurry, static and duplicate frames; report counts"),
+    "dataset meetings": ("services.sim.meetings:main", "count the frames that show two UGVs inside each other"),
     "bench sim": ("services.sim.bench:main", "simulated-lab frames per second at 320/640 per renderer"),
     "train detector": ("services.detector.train:main", "train the YOLOv5 UGV detector on a YOLO-layout dataset"),
     "eval detector": ("services.detector.evaluate:main", "detector mAP/precision/recall/latency on a dataset split"),

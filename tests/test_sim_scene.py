@@ -71,3 +71,21 @@ def test_footprint_overlap_matches_hand_cases() -> None:
     b = np.array([[0.0, 0.70, 0.0], [0.0, 0.68, 0.0], [1.0, 0.0, 0.0], [0.86, 0.0, math.pi / 2]])
     assert overlap(a, b).tolist() == [False, True, True, False]
     assert overlap(a[:1], b[:1], margin=0.01).tolist() == [True]
+
+
+def test_meetings_counts_frames_whose_ugvs_are_inside_each_other(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from services.sim.meetings import count
+
+    head = "frame,ugv,ugv_x,ugv_y,ugv_yaw_deg,occluded,cut_off\n"
+    rows = [
+        "0,ugv0,0.0,0.0,0.0,0,0",  # frame 0: two Huskies 0.5 m apart, one inside the other
+        "0,ugv1,0.5,0.0,0.0,1,0",
+        "1,ugv0,0.0,0.0,0.0,0,0",  # frame 1: side by side 0.8 m apart, clear
+        "1,ugv1,0.0,0.8,0.0,0,1",
+        "2,ugv0,0.0,0.0,90.0,0,0",  # frame 2: alone
+    ]
+    (tmp_path / "frames.csv").write_text(head + "\n".join(rows) + "\n")
+    got = count(tmp_path)
+    assert (got["frames"], got["meeting_frames"], got["rows"], got["rows_in_meetings"]) == (3, 1, 5, 2)
+    assert (got["flagged"], got["flagged_in_meetings"]) == (2, 1)
+    assert count(tmp_path, margin=0.1)["meeting_frames"] == 2  # 0.8 m apart meets with 10 cm all round
