@@ -218,7 +218,12 @@ def test_ugv_path_clear_option_reaches_the_world_config() -> None:
     from services.sim.dataset import build_config, parser
 
     base = ["--out", "x", "--frames", "1"]
-    assert build_config(parser().parse_args(base)).ugv_path_clear_s == 0.0  # old recipes keep their draws
-    assert build_config(parser().parse_args(base + ["--ugv-path-clear", "4"])).ugv_path_clear_s == 4.0
+    # By default UGVs keep clear for the whole detection episode, at least 4 s; 0 draws the old sets again.
+    assert build_config(parser().parse_args(base)).ugv_path_clear_s == 4.0
+    assert build_config(parser().parse_args(base + ["--episode-frames", "50"])).ugv_path_clear_s == 10.0
+    assert build_config(parser().parse_args(base + ["--episode-frames", "4"])).ugv_path_clear_s == 4.0
+    assert build_config(parser().parse_args(base + ["--task", "landing"])).ugv_path_clear_s == 4.0
+    assert build_config(parser().parse_args(base + ["--ugv-path-clear", "0"])).ugv_path_clear_s == 0.0
+    assert build_config(parser().parse_args(base + ["--ugv-path-clear", "2.5"])).ugv_path_clear_s == 2.5
     with pytest.raises(SystemExit, match="ugv-path-clear"):
         build_config(parser().parse_args(base + ["--ugv-path-clear", "-1"]))

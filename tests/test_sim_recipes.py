@@ -23,7 +23,9 @@ def test_committed_recipes_parse_and_hold_the_cards_sets() -> None:
     assert len(heldout) == 14 and len(select(all_sets, ["@heading-tune"])) == 12
     assert len(select(all_sets, ["@heading-train"])) == 10
     # The first held-out set as the heading card gives it (seed 23, 800 frames, the paper's lab at 640).
-    assert all_sets["heading_ho"].args == ["--frames", "800", "--seed", "23", "--imgsz", "640"]
+    # It names --ugv-path-clear 0: drawn before UGVs kept clear of each other by default, as every older recipe.
+    assert all_sets["heading_ho"].args == ["--frames", "800", "--seed", "23", "--imgsz", "640", "--ugv-path-clear", "0"]
+    assert all("--ugv-path-clear" in r.args for r in all_sets.values())
     assert len(select(all_sets, ["@collision-heldout"])) == 6 and len(select(all_sets, ["@landing-train"])) == 4
     # Two recipes of one task may share a seed only as twins: the same frames labelled two ways (`--amodal`), or
     # drawn again where UGVs met (`--ugv-path-clear`), both on the same side of the train/test line. Any other
@@ -87,12 +89,16 @@ def test_make_generates_keeps_remakes_and_refuses(tmp_path: Path, capsys: pytest
     assert recipes.main(argv) == 0 and (root / "tiny" / "frames.csv").read_bytes() == first
 
     meta = json.loads((root / "tiny" / "meta.json").read_text())
-    # A set drawn before a scene option existed is the set the option's default draws; another value is not.
+    assert meta["config"]["ugv_path_clear_s"] == 4.0  # the generate default
+    # A set drawn before a scene option existed is the set the option's old default (WorldConfig's) draws: the set
+    # of a recipe that names that value, not of one left at generate's new default.
     old = {k: v for k, v in meta["config"].items() if k != "ugv_path_clear_s"}
     (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "config": old}))
-    assert state(tiny, root) == "made"
-    (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "config": {**old, "ugv_path_clear_s": 4.0}}))
     assert state(tiny, root) == "differs"
+    pinned = recipes.Recipe("tiny", [*tiny.args, "--ugv-path-clear", "0"])
+    assert state(pinned, root) == "made"
+    (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "config": {**old, "ugv_path_clear_s": 2.0}}))
+    assert state(tiny, root) == "differs" and state(pinned, root) == "differs"
     (root / "tiny" / "meta.json").write_text(json.dumps({**meta, "seed": 99}))
     assert state(tiny, root) == "differs"
     assert recipes.main(argv) == 2

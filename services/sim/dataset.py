@@ -43,6 +43,20 @@ PRESETS: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 
 
+UGV_PATH_CLEAR_S = 4.0  # a default detection episode: 20 frames at 5 fps
+
+
+def default_ugv_path_clear(a: argparse.Namespace) -> float:
+    """Without --ugv-path-clear, UGVs keep clear of each other for a whole episode (at least 4 s): a set where one
+    Husky drives through another shows views no lab can record. Sets drawn before the forty-third session used 0,
+    which their recipes now name."""
+    if a.task != "detection":
+        return UGV_PATH_CLEAR_S
+    frames = a.episode_frames if a.episode_frames is not None else 20
+    fps = a.fps if a.fps is not None else 5.0
+    return max(UGV_PATH_CLEAR_S, frames / fps)
+
+
 def _range(text: str, kind: type = float) -> tuple[Any, Any]:
     lo, _, hi = text.partition("-")
     return kind(lo), kind(hi or lo)
@@ -69,10 +83,10 @@ def build_config(a: argparse.Namespace) -> WorldConfig:
         if not 0.0 <= a.obstacle_screens <= 1.0:
             raise SystemExit(f"--obstacle-screens {a.obstacle_screens}: want a share between 0 and 1")
         over["obstacle_screen_share"] = a.obstacle_screens
-    if a.ugv_path_clear is not None:
-        if a.ugv_path_clear < 0:
-            raise SystemExit(f"--ugv-path-clear {a.ugv_path_clear}: want seconds >= 0")
-        over["ugv_path_clear_s"] = a.ugv_path_clear
+    clear_s = a.ugv_path_clear if a.ugv_path_clear is not None else default_ugv_path_clear(a)
+    if clear_s < 0:
+        raise SystemExit(f"--ugv-path-clear {a.ugv_path_clear}: want seconds >= 0")
+    over["ugv_path_clear_s"] = clear_s
     if a.uav_pose:
         over["uav_pose"] = a.uav_pose
     if a.pitch_range:
@@ -280,8 +294,9 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="SECONDS",
-        help="UGVs keep their footprints clear of each other for this long (0: they may drive through each other; "
-        "a detection episode lasts episode-frames / fps, 4 s)",
+        help="UGVs keep their footprints clear of each other for this long (default: the detection episode, "
+        "episode-frames / fps, at least 4 s; 0: they may drive through each other, as every set drawn before the "
+        "forty-third session did)",
     )
     p.add_argument(
         "--amodal",
