@@ -222,7 +222,8 @@ def test_ugv_path_clear_option_reaches_the_world_config() -> None:
     assert build_config(parser().parse_args(base)).ugv_path_clear_s == 4.0
     assert build_config(parser().parse_args(base + ["--episode-frames", "50"])).ugv_path_clear_s == 10.0
     assert build_config(parser().parse_args(base + ["--episode-frames", "4"])).ugv_path_clear_s == 4.0
-    assert build_config(parser().parse_args(base + ["--task", "landing"])).ugv_path_clear_s == 4.0
+    for still in ("landing", "collision"):  # still scenes: nothing drives between frames
+        assert build_config(parser().parse_args(base + ["--task", still])).ugv_path_clear_s == 0.0
     assert build_config(parser().parse_args(base + ["--ugv-path-clear", "0"])).ugv_path_clear_s == 0.0
     assert build_config(parser().parse_args(base + ["--ugv-path-clear", "2.5"])).ugv_path_clear_s == 2.5
     with pytest.raises(SystemExit, match="ugv-path-clear"):

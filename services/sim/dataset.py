@@ -47,11 +47,12 @@ UGV_PATH_CLEAR_S = 4.0  # a default detection episode: 20 frames at 5 fps
 
 
 def default_ugv_path_clear(a: argparse.Namespace) -> float:
-    """Without --ugv-path-clear, UGVs keep clear of each other for a whole episode (at least 4 s): a set where one
-    Husky drives through another shows views no lab can record. Sets drawn before the forty-third session used 0,
-    which their recipes now name."""
+    """Without --ugv-path-clear, a detection set's UGVs keep clear of each other for a whole episode (at least 4 s):
+    a set where one Husky drives through another shows views no lab can record. Sets drawn before the forty-third
+    session used 0, which their recipes now name. The collision and landing tasks draw still scenes, nothing driving
+    between frames, so a path kept clear ahead is never seen: 0 keeps their cards' sets."""
     if a.task != "detection":
-        return UGV_PATH_CLEAR_S
+        return 0.0
     frames = a.episode_frames if a.episode_frames is not None else 20
     fps = a.fps if a.fps is not None else 5.0
     return max(UGV_PATH_CLEAR_S, frames / fps)
@@ -296,7 +297,7 @@ def parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="UGVs keep their footprints clear of each other for this long (default: the detection episode, "
         "episode-frames / fps, at least 4 s; 0: they may drive through each other, as every set drawn before the "
-        "forty-third session did)",
+        "forty-third session did; the still scenes of the collision and landing tasks: 0)",
     )
     p.add_argument(
         "--amodal",
