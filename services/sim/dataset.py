@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from services.sim.config import CameraConfig, WorldConfig
 from services.sim.tasks import TASKS, as_sample, load_task
+from services.sim.tasks.detection import EPISODE_FRAMES, FPS
 
 SPLITS = ("train", "val", "test")
 BASE_COLUMNS = ("frame", "split", "image", "width", "height")
@@ -43,7 +44,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 
 
-UGV_PATH_CLEAR_S = 4.0  # a default detection episode: 20 frames at 5 fps
+UGV_PATH_CLEAR_S = 4.0  # the least time UGVs keep clear by default: a default detection episode
 
 
 def default_ugv_path_clear(a: argparse.Namespace) -> float:
@@ -53,8 +54,8 @@ def default_ugv_path_clear(a: argparse.Namespace) -> float:
     between frames, so a path kept clear ahead is never seen: 0 keeps their cards' sets."""
     if a.task != "detection":
         return 0.0
-    frames = a.episode_frames if a.episode_frames is not None else 20
-    fps = a.fps if a.fps is not None else 5.0
+    frames = a.episode_frames if a.episode_frames is not None else EPISODE_FRAMES
+    fps = a.fps if a.fps is not None else FPS
     return max(UGV_PATH_CLEAR_S, frames / fps)
 
 

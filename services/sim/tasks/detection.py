@@ -28,12 +28,16 @@ def _seed(*parts: int) -> int:
     return int(np.random.SeedSequence(list(parts)).generate_state(1)[0])
 
 
+EPISODE_FRAMES = 20  # default frames per driving episode
+FPS = 5.0  # default frame rate within an episode
+
+
 class DetectionTask:
     name = "detection"
     camera = "c1"
     columns = COLUMNS
 
-    def __init__(self, episode_frames: int = 20, fps: float = 5.0, min_pixels: int = 20) -> None:
+    def __init__(self, episode_frames: int = EPISODE_FRAMES, fps: float = FPS, min_pixels: int = 20) -> None:
         self.episode_frames = episode_frames
         self.fps = fps
         self.min_pixels = min_pixels  # fewer visible pixels: neither a label nor a row (a speck, not a UGV)
